@@ -31,7 +31,9 @@ def test_round_trip_resumes_identically(tmp_path):
     # continue the original for one step
     x = torch.randn(5, 4)
     rng = torch.get_rng_state()
-    opt.zero_grad(); model(x).square().mean().backward(); opt.step()
+    opt.zero_grad()
+    model(x).square().mean().backward()
+    opt.step()
     want = [p.detach().clone() for p in model.parameters()]
     # restore into fresh objects and take the same step
     model2, opt2 = _trained_adamw(steps=0)
@@ -39,7 +41,9 @@ def test_round_trip_resumes_identically(tmp_path):
     model2.load_state_dict(got.model)
     opt2.load_state_dict(got.optimizer)
     torch.set_rng_state(rng)
-    opt2.zero_grad(); model2(x).square().mean().backward(); opt2.step()
+    opt2.zero_grad()
+    model2(x).square().mean().backward()
+    opt2.step()
     for a, b in zip(want, model2.parameters(), strict=True):
         assert torch.equal(a, b)
     assert got.step == 3 and got.state["epoch"] == 1
@@ -48,12 +52,16 @@ def test_round_trip_resumes_identically(tmp_path):
 
 
 def test_rng_states_restored(tmp_path):
-    torch.manual_seed(1); random.seed(2); np.random.seed(3)
+    torch.manual_seed(1)
+    random.seed(2)
+    np.random.seed(3)  # noqa: NPY002 - the legacy global state is what we checkpoint
     ck.save_checkpoint(tmp_path, step=1, model_state={})
-    want = (torch.rand(3), random.random(), np.random.rand())
-    torch.manual_seed(9); random.seed(9); np.random.seed(9)
+    want = (torch.rand(3), random.random(), np.random.rand())  # noqa: NPY002
+    torch.manual_seed(9)
+    random.seed(9)
+    np.random.seed(9)  # noqa: NPY002
     ck.load_checkpoint(tmp_path, restore_rng=True)
-    got = (torch.rand(3), random.random(), np.random.rand())
+    got = (torch.rand(3), random.random(), np.random.rand())  # noqa: NPY002
     assert torch.equal(want[0], got[0]) and want[1] == got[1] and want[2] == got[2]
 
 
