@@ -31,6 +31,8 @@ Layout of a training sample (the sampler writes it; the policy and the loss read
         ),
         language_instruction:       str (NonTensorData)          # torchrl INSTRUCTION_KEY
         embodiment_id:              long  [*B]
+        episode:                    long  [*B]                  # dataset episode index
+        frame:                      long  [*B]                  # t within the episode
         vla_action: TensorDict(
             chunk:     float [*B, K, 200]   # torchrl ACTION_CHUNK_KEY, A_t (flow target x1)
             mask:      bool  [*B, 200]      # dims the loss counts
@@ -97,6 +99,8 @@ __all__ = [
     "INSTRUCTION_TOKENS_KEY",
     "INSTRUCTION_TOKENS_MASK_KEY",
     "EMBODIMENT_KEY",
+    "EPISODE_KEY",
+    "FRAME_KEY",
     "ACTION_MASK_KEY",
     "ACTION_NOISE_KEY",
     "ACTION_FLOW_TIME_KEY",
@@ -110,6 +114,13 @@ __all__ = [
     "TACTILE_NOISY_KEY",
     "TACTILE_VELOCITY_KEY",
     "TACTILE_SAMPLE_KEY",
+    "TACTILE_NATIVE_KEY",
+    "ENV_INFO_KEY",
+    "SUCCESS_KEY",
+    "ACTION_CLIPPED_KEY",
+    "ACTION_CLIP_COUNT_KEY",
+    "ACTION_NONFINITE_KEY",
+    "PHYSICS_UNSTABLE_KEY",
     "validate_ttp_tensordict",
 ]
 
@@ -139,6 +150,10 @@ INSTRUCTION_TOKENS_KEY: NestedKey = (OBSERVATION_KEY, "instruction_tokens")
 INSTRUCTION_TOKENS_MASK_KEY: NestedKey = (OBSERVATION_KEY, "instruction_tokens_mask")
 #: long ``[*B]``: index of the embodiment in :mod:`ttp_rl.spaces.embodiments`' registry.
 EMBODIMENT_KEY: NestedKey = "embodiment_id"
+#: long ``[*B]``: the sample's episode index in its dataset (torchrl's LeRobot key ``"episode"``).
+EPISODE_KEY: NestedKey = "episode"
+#: long ``[*B]``: the sample's frame index t within its episode (torchrl's LeRobot key ``"frame"``).
+FRAME_KEY: NestedKey = "frame"
 
 # -- Action modality (flow matching) ---------------------------------------------------------
 #: bool ``[*B, 200]``: True on the unified action dims the loss counts.
@@ -169,6 +184,24 @@ TACTILE_NOISY_KEY: NestedKey = (VLA_TACTILE_KEY, "noisy")
 TACTILE_VELOCITY_KEY: NestedKey = (VLA_TACTILE_KEY, "velocity")
 #: float ``[*B, K, hands, 351]``: the sampler's predicted tactile chunk.
 TACTILE_SAMPLE_KEY: NestedKey = (VLA_TACTILE_KEY, "sample")
+
+
+# -- Environments (ttp_rl.envs) ---------------------------------------------------------------
+#: float ``[*B, P, H, W]``: the embodiment's native tactile reading (e.g. gel-pad indentation in
+#: m for "gripper_gel_pad"), before projection into the unified 351 taxels.
+TACTILE_NATIVE_KEY: NestedKey = (OBSERVATION_KEY, "tactile_native")
+#: Root of an env's per-step diagnostics (task metrics, contact forces, fault flags).
+ENV_INFO_KEY: NestedKey = "info"
+#: bool ``[*B]``: the task's success test holds at this step.
+SUCCESS_KEY: NestedKey = (ENV_INFO_KEY, "success")
+#: bool ``[*B]``: the action was outside the embodiment's limits and was clipped.
+ACTION_CLIPPED_KEY: NestedKey = (ENV_INFO_KEY, "action_clipped")
+#: long ``[*B]``: clipped actions so far in the episode.
+ACTION_CLIP_COUNT_KEY: NestedKey = (ENV_INFO_KEY, "action_clip_count")
+#: bool ``[*B]``: the action was non-finite and was not sent (the robot held still).
+ACTION_NONFINITE_KEY: NestedKey = (ENV_INFO_KEY, "action_nonfinite")
+#: bool ``[*B]``: the simulator's state became non-finite; the episode was truncated.
+PHYSICS_UNSTABLE_KEY: NestedKey = (ENV_INFO_KEY, "physics_unstable")
 
 
 def _shape_issue(

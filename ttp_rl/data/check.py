@@ -1,0 +1,202 @@
+"""Dataset check: ``python -m ttp_rl.data.check DIR`` validates a LeRobot dataset written for ttp_rl.
+
+It checks the schema (ttp_rl's features with their dtypes and shapes), the metadata totals, each
+episode's lengths, bookkeeping columns (frame_index, episode_index, index, timestamp, task_index),
+finiteness, ranges (tactile in [0, 1]), the embodiment names, and each video's frame count and
+size (``--decode`` also decodes every frame). Each problem is one line
+``<file>: episode E frame F key K: <what is wrong, expected vs actual>``; the exit code is 0 when
+the dataset is clean and 1 otherwise.
+
+>>> from ttp_rl.data.check import check_dataset
+>>> for problem in check_dataset("path/to/dataset"):     # doctest: +SKIP
+...     print(problem)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ttp_rl.data import lerobot_format as lf
+from ttp_rl.data.reader import TactileDataset, open_dataset
+from ttp_rl.data.video import count_frames, decode_frames, video_shape
+
+__all__ = ["Problem", "check_dataset", "main"]
+
+Problem = lf.Problem
+
+#: Features every ttp_rl training dataset has (MANO fields and cameras are optional).
+REQUIRED = (lf.STATE, lf.STATE_MASK, lf.ACTION, lf.ACTION_MASK, *lf.TACTILE_BY_HAND.values(), lf.TACTILE_AVAILABLE)
+#: LeRobot's timestamp tolerance (seconds).
+TOLERANCE_S = 1e-4
+
+
+def _split_error(err: Exception, default_file: str) -> Problem:
+    """``"<file>: <message>"`` errors of the reader -> a Problem."""
+    text = str(err)
+    head, sep, rest = text.partition(": ")
+    if sep and (os.sep in head or head.endswith((".json", ".parquet", ".jsonl", ".mp4"))):
+        return Problem(head, rest)
+    return Problem(default_file, text)
+
+
+def _schema_problems(ds: TactileDataset) -> list[Problem]:
+    info = str(ds.root / lf.INFO_PATH)
+    out = []
+    standard = lf.tactile_features(cameras={}, mano_sides=lf.TACTILE_BY_HAND)
+    for name in REQUIRED:
+        if name not in ds.features:
+            out.append(Problem(info, "missing feature (ttp_rl datasets need it)", key=name))
+    for name, spec in ds.features.items():
+        want = standard.get(name)
+        if want is not None and (spec.get("dtype") != want["dtype"] or list(spec.get("shape", [])) != want["shape"]):
+            out.append(Problem(info, f"wrong feature spec: expected {want['dtype']} {want['shape']}, "
+                               f"got {spec.get('dtype')} {spec.get('shape')}", key=name))
+        if lf.is_video(spec):
+            shape = list(spec.get("shape", []))
+            if len(shape) != 3 or shape[2] != 3:
+                out.append(Problem(info, f"video shape must be [H, W, 3], got {shape}", key=name))
+    for field, value in (("total_episodes", len(ds)), ("total_frames", ds.num_frames), ("total_tasks", len(ds.tasks))):
+        if field in ds.info and int(ds.info[field]) != value:
+            out.append(Problem(info, f"{field} is {ds.info[field]}, the metadata holds {value}"))
+    if not (ds.root / lf.STATS_PATH).exists():
+        out.append(Problem(str(ds.root / lf.STATS_PATH), "missing"))
+    return out
+
+
+def _bookkeeping(cols: dict[str, np.ndarray], ds: TactileDataset, ep: int, offset: int, file: str) -> list[Problem]:
+    out = []
+    T = ds.episodes[ep].length
+
+    def first_bad(key: str, want: np.ndarray, what: str, close: float | None = None) -> None:
+        got = cols.get(key)
+        if got is None or got.shape[:1] != want.shape[:1]:
+            return  # reported by column_problems
+        got = got.reshape(len(got))
+        bad = (np.abs(got - want) > close) if close is not None else (got != want)
+        if bad.any():
+            f = int(np.flatnonzero(bad)[0])
+            out.append(Problem(file, f"{what}: expected {want[f].item()!r}, got {got[f].item()!r}", ep, f, key))
+
+    first_bad(lf.FRAME_INDEX, np.arange(T), "frame_index must count 0..T-1")
+    first_bad(lf.EPISODE_INDEX, np.full(T, ep), "episode_index must be the episode's")
+    first_bad(lf.INDEX, np.arange(offset, offset + T), "index must be contiguous over the dataset")
+    first_bad(lf.TIMESTAMP, np.arange(T) / ds.fps, f"timestamp must be frame_index / fps (within {TOLERANCE_S} s)", TOLERANCE_S)
+    ti = cols.get(lf.TASK_INDEX)
+    if ti is not None:
+        bad = ~np.isin(ti.reshape(-1), list(ds.tasks))
+        if bad.any():
+            f = int(np.flatnonzero(bad)[0])
+            out.append(Problem(file, f"task_index {int(ti.reshape(-1)[f])} is not in the tasks table "
+                               f"(have {sorted(ds.tasks)})", ep, f, lf.TASK_INDEX))
+    return out
+
+
+def _video_problems(ds: TactileDataset, decode: bool) -> list[Problem]:
+    out = []
+    need: dict[tuple[str, Path], int] = {}  # (key, file) -> frames the episodes need
+    counts: dict[Path, int | None] = {}
+    for meta in ds.episodes:
+        for key, (path, start) in meta.videos.items():
+            if path not in counts:
+                if not path.exists():
+                    counts[path] = None
+                    out.append(Problem(str(path), "video file is missing", meta.index, None, key))
+                    continue
+                try:
+                    counts[path] = count_frames(path)
+                    h, w, _ = lf.feature_shape(ds.features[key])
+                    got = video_shape(path)
+                    if got != (h, w):
+                        out.append(Problem(str(path), f"frame size {got[0]}x{got[1]}, info.json says {h}x{w}", meta.index, None, key))
+                except Exception as err:  # noqa: BLE001 -- any demuxer error is a corrupt file
+                    counts[path] = None
+                    out.append(Problem(str(path), f"unreadable video: {err}", meta.index, None, key))
+                    continue
+            n = counts[path]
+            if n is None:
+                continue
+            need[(key, path)] = max(need.get((key, path), 0), start + meta.length)
+            if start + meta.length > n:
+                first = max(n - start, 0)
+                out.append(Problem(str(path), f"short video: the episode needs frames {start}..{start + meta.length - 1} "
+                                   f"of the file, it has {n}", meta.index, first, key))
+            elif decode:
+                try:
+                    decode_frames(path, fps=ds.fps, start=start, count=meta.length)
+                except ValueError as err:
+                    out.append(Problem(str(path), f"decode failed: {err}", meta.index, None, key))
+    for (key, path), n_need in need.items():
+        n = counts[path]
+        if n is not None and n > n_need:
+            out.append(Problem(str(path), f"video has {n} frames, its episodes use {n_need}", None, None, key))
+    return out
+
+
+def check_dataset(root: str | os.PathLike, *, decode: bool = False) -> list[Problem]:
+    """Every problem found in the dataset at ``root`` (empty when clean).
+
+    Args:
+        root: the dataset folder.
+
+    Keyword Args:
+        decode: also decode every video frame (slower; frame counts are always checked).
+    """
+    root = Path(root)
+    try:
+        ds = open_dataset(root)
+    except (FileNotFoundError, ValueError) as err:
+        return [_split_error(err, str(root / lf.INFO_PATH))]
+    problems = _schema_problems(ds)
+    from ttp_rl.spaces.embodiments import get_embodiment
+
+    bad_files: set[Path] = set()
+    offset = 0
+    features = ds.numeric_features
+    for meta in ds.episodes:
+        ep, file = meta.index, str(meta.data_file)
+        try:
+            get_embodiment(ds.embodiment(ep))
+        except (KeyError, ValueError) as err:
+            problems.append(Problem(str(ds.root / "meta"), err.args[0], ep, None, lf.EMBODIMENT_COLUMN))
+        if not meta.tasks and lf.TASK_INDEX not in features:
+            problems.append(Problem(str(ds.root / "meta"), "episode has no task", ep, None, "tasks"))
+        if meta.data_file in bad_files:
+            offset += meta.length
+            continue
+        try:
+            cols = ds.numpy_columns(ep, validate=False)
+        except (FileNotFoundError, ValueError) as err:
+            bad_files.add(meta.data_file)
+            p = _split_error(err, file)
+            problems.append(Problem(p.file, p.message, ep))
+            offset += meta.length
+            continue
+        problems += lf.column_problems(cols, features, file=file, episode=ep, length=meta.length)
+        problems += _bookkeeping(cols, ds, ep, offset, file)
+        offset += meta.length
+    problems += _video_problems(ds, decode)
+    return problems
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ttp_rl.data.check", description="Check a ttp_rl LeRobot dataset.")
+    parser.add_argument("root", help="the dataset folder (holding meta/info.json)")
+    parser.add_argument("--decode", action="store_true", help="decode every video frame too")
+    args = parser.parse_args(argv)
+    problems = check_dataset(args.root, decode=args.decode)
+    for p in problems:
+        sys.stdout.write(f"{p}\n")
+    if problems:
+        sys.stderr.write(f"{len(problems)} problem(s) in {args.root}\n")
+        return 1
+    sys.stderr.write(f"ok: {args.root}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
