@@ -43,6 +43,18 @@ def test_procrustes_recovers_known_similarity():
     assert motion.mpjpe(pred[None], target[None]).item() > 1.0
 
 
+def test_procrustes_batched_matches_per_sample():
+    gen = torch.Generator().manual_seed(2)
+    pred = torch.randn(2, 3, 21, 3, generator=gen, dtype=torch.float64)
+    target = torch.randn(2, 3, 21, 3, generator=gen, dtype=torch.float64)
+    batched = motion.procrustes_align(pred, target)
+    for i in range(2):
+        for j in range(3):
+            single = motion.procrustes_align(pred[i, j][None], target[i, j][None])
+            for a, b in zip(batched, single, strict=True):
+                assert torch.allclose(a[i, j], b[0])
+
+
 def test_procrustes_never_reflects():
     gen = torch.Generator().manual_seed(1)
     target = torch.randn(4, 21, 3, generator=gen, dtype=torch.float64)

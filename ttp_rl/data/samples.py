@@ -184,6 +184,12 @@ class TactileChunkDataset(Dataset):
     def __len__(self) -> int:
         return int(self._row.numel())
 
+    def frame_values(self, key: NestedKey) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every frame of the split for a per-frame key (e.g. ``STATE_KEY``, ``ACTION_KEY``,
+        ``STATE_MASK_KEY``): ``(values [M, ...], embodiment_id [M])`` -- what normalisers are
+        fitted on. Raw values (the normaliser is not applied)."""
+        return self._data.get(key)[self._row], self._emb[self._pos]
+
     def __getitem__(self, index: int) -> TensorDictBase:
         return self.__getitems__([index])[0]
 

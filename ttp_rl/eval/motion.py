@@ -72,7 +72,7 @@ def procrustes_align(
     diag = torch.stack([ones, ones, d], dim=-1)  # [*B, 3]
     rotation = u @ torch.diag_embed(diag) @ vh  # [*B, 3, 3]
     scale = (sigma * diag).sum(-1) / var_x.clamp_min(torch.finfo(pred.dtype).tiny)
-    translation = mu_y.squeeze(-2) - scale[..., None] * (mu_x.squeeze(-2) @ rotation.transpose(-1, -2))
+    translation = mu_y.squeeze(-2) - scale[..., None] * (rotation @ mu_x.squeeze(-2)[..., None])[..., 0]
     aligned = scale[..., None, None] * (pred @ rotation.transpose(-1, -2)) + translation[..., None, :]
     return aligned, scale, rotation, translation
 

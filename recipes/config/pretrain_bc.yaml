@@ -1,0 +1,62 @@
+# Tactile pre-training (recipes/pretrain_bc.py). Paper values (Table "Hyperparameters",
+# pre-training column) unless a comment says otherwise; sizes fit a 2-core CPU by default.
+run_dir: outputs/pretrain_bc/${now:%Y-%m-%d_%H-%M-%S}
+seed: 0
+resume: false          # continue run_dir's latest checkpoint
+deterministic: true    # deterministic kernels: a resumed run reproduces an uninterrupted one
+device: auto           # auto | cpu | cuda
+threads: null          # torch intra-op threads (null: torch's default)
+
+model:
+  preset: tiny         # tiny | small | paper (ttp_rl.modules.TTPConfig presets)
+  mpg: true            # false: the paper's "w/o MPG" ablation
+  tactile_expert: true # false: the paper's "w/o tac-pred" ablation
+  num_denoise_steps: 10
+  max_text_len: 64     # byte-level instruction tokens (the default dataset's longest is ~55)
+  time_distribution: beta  # beta (Being-H0.5's schedule) | uniform
+  understanding: builtin   # builtin | internvl
+  vlm_path: null           # local InternVL-3.5 checkpoint when understanding=internvl
+
+data:
+  path: null           # a LeRobot-format dataset folder; null: the embedded default dataset
+  cache_dir: null      # where the default dataset is generated (null: $TTP_RL_CACHE or ~/.cache/ttp_rl)
+  chunk: 32            # K
+  history: 4           # L
+  stride: 8            # d
+  fraction: 1.0        # data-scaling ablation: 0.1 | 0.25 | 0.5 | 0.75 | 1.0 of the train episodes
+  val_fraction: 0.1
+  num_workers: 0       # DataLoader workers (0 is fastest on 2 cores: see benchmarks/bench_data.py)
+  normalization: quantile  # quantile (q01/q99 -> [-1, 1]) | mean_std | min_max
+
+hand:
+  mano_dir: null       # folder with MANO_RIGHT.pkl / MANO_LEFT.pkl; null: the stand-in hand
+
+train:
+  steps: 600
+  batch_size: 32
+  lr: 1.0e-4
+  weight_decay: 1.0e-5
+  warmup_ratio: 0.05
+  grad_clip: 1.0
+  bf16: true           # bf16 autocast (AMX on this CPU; ignored where bf16 is unsupported)
+  lambda_act: 1.0
+  lambda_tac: 1.0
+  log_every: 10
+  eval_every: 200
+  checkpoint_every: 200
+  find_unused_parameters: false
+
+eval:
+  batches: 4
+  batch_size: 32
+  seed: 1234
+
+log:
+  backend: csv         # csv | tensorboard
+  rerun: false
+
+hydra:
+  run:
+    dir: ${run_dir}
+  job:
+    chdir: false

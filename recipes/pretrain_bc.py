@@ -1,0 +1,231 @@
+"""Tactile pre-training of TTP: the project's main job.
+
+    python recipes/pretrain_bc.py                                   # embedded default, tiny model
+    python recipes/pretrain_bc.py model.mpg=false                   # ablation "w/o MPG"
+    python recipes/pretrain_bc.py model.tactile_expert=false        # ablation "w/o tac-pred"
+    python recipes/pretrain_bc.py data.fraction=0.25                # data-scaling ablation
+    python recipes/pretrain_bc.py data.path=/my/lerobot/dataset     # your own data
+    python recipes/pretrain_bc.py run_dir=outputs/x resume=true     # continue a killed run
+    torchrun --nproc_per_node=2 recipes/pretrain_bc.py run_dir=outputs/ddp
+
+The recipe only builds objects from the Hydra config (recipes/config/pretrain_bc.yaml); the
+training loop is :func:`ttp_rl.train.trainer.train`, the metrics
+:func:`ttp_rl.eval.pretrain.evaluate_pretraining`. The run directory receives ``metrics.json``
+(``initial`` / ``final`` validation metrics, ``steps``, ``wall_s``), ``train.csv``-style logs,
+checkpoints (safetensors + JSON) and Hydra's config.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _config_check import check_overrides  # noqa: E402
+
+log = logging.getLogger("pretrain_bc")
+CONFIG_DIR = Path(__file__).resolve().parent / "config"
+MOTION_KEYS = ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_error",
+               "tactile_error_last_reading")
+
+
+def _dataset_root(cfg: DictConfig) -> Path:
+    from ttp_rl.data.check import check_dataset
+    from ttp_rl.data.synthetic import ensure_default_dataset
+
+    if cfg.data.path is None:
+        return ensure_default_dataset(cfg.data.cache_dir)
+    root = Path(cfg.data.path).expanduser()
+    if not root.is_dir():
+        raise SystemExit(f"data.path={str(root)!r}: no such directory (expected a LeRobot dataset)")
+    problems = check_dataset(root)
+    if problems:
+        lines = "\n  ".join(str(p) for p in problems[:20])
+        more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
+        raise SystemExit(f"data.path={str(root)!r} fails the dataset check:\n  {lines}{more}\n"
+                         f"(run: python -m ttp_rl.data.check {root})")
+    return root
+
+
+def _model_config(cfg: DictConfig):
+    from ttp_rl.modules import get_config
+
+    m = cfg.model
+    return get_config(m.preset, mpg=m.mpg, tactile_expert=m.tactile_expert,
+                      num_denoise_steps=m.num_denoise_steps, max_text_len=m.max_text_len,
+                      time_distribution=m.time_distribution,
+                      understanding=m.understanding, vlm_path=m.vlm_path, chunk=cfg.data.chunk,
+                      history=cfg.data.history)
+
+
+def _fit_normalizers(ds, mode: str):
+    from ttp_rl import keys
+    from ttp_rl.spaces import EMBODIMENTS, Normalizer
+
+    out = {}
+    for name, key, mask_key in (("state", keys.STATE_KEY, keys.STATE_MASK_KEY),
+                                ("action", keys.ACTION_KEY, keys.ACTION_MASK_KEY)):
+        x, emb = ds.frame_values(key)
+        mask, _ = ds.frame_values(mask_key)
+        out[name] = Normalizer.fit(x.double(), mask=mask, embodiment_ids=emb,
+                                   num_embodiments=len(EMBODIMENTS), mode=mode)
+    return out
+
+
+def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
+    rows = [f"{'metric':<28}{'step 0':>12}{f'step {steps}':>14}"]
+    for k in MOTION_KEYS:
+        a, b = initial.get(k), final.get(k)
+        fa = f"{a:12.4f}" if isinstance(a, float) else f"{'-':>12}"
+        fb = f"{b:14.4f}" if isinstance(b, float) else f"{'-':>14}"
+        rows.append(f"{k:<28}{fa}{fb}")
+    rows.append(f"{'wall time (s)':<28}{'':>12}{wall_s:14.1f}")
+    return "\n".join(rows)
+
+
+def run(cfg: DictConfig) -> dict:
+    """Pre-train from a composed config; returns the metrics.json content."""
+    t0 = time.perf_counter()
+
+    from ttp_rl import keys
+    from ttp_rl.data.samples import TactileChunkDataset, collate_batch, make_dataloader
+    from ttp_rl.eval.pretrain import evaluate_pretraining
+    from ttp_rl.hand import make_hand_model
+    from ttp_rl.modules import make_ttp_policy
+    from ttp_rl.objectives.flow_matching import FlowMatchingLoss
+    from ttp_rl.train.data_order import ResumableBatchOrder
+    from ttp_rl.train.distributed import init_distributed, shutdown_distributed
+    from ttp_rl.train.trainer import TrainingDiverged, train, warmup_cosine
+
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    info = init_distributed(device=cfg.device)
+    run_dir = Path(cfg.run_dir)
+    if info.distributed:  # every rank uses rank 0's run_dir (${now} may differ by a second)
+        obj = [str(run_dir)]
+        torch.distributed.broadcast_object_list(obj, src=0)
+        run_dir = Path(obj[0])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed + info.rank)
+    if cfg.deterministic:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+
+    root = _dataset_root(cfg) if info.is_main or not info.distributed else None
+    if info.distributed:
+        obj = [str(root) if root is not None else None]
+        torch.distributed.broadcast_object_list(obj, src=0)
+        root = Path(obj[0])
+    d = cfg.data
+    common = dict(chunk=d.chunk, history=d.history, stride=d.stride, val_fraction=d.val_fraction,
+                  seed=cfg.seed)
+    config = _model_config(cfg)
+    size = (config.image_size, config.image_size)
+    train_ds = TactileChunkDataset(root, split="train", fraction=d.fraction, image_size=size, **common)
+    norms = _fit_normalizers(train_ds, d.normalization)
+    mapping = {keys.STATE_KEY: norms["state"], keys.ACTION_CHUNK_KEY: norms["action"]}
+    train_ds.normalizer = mapping
+    val_ds = TactileChunkDataset(root, split="val", image_size=size, normalizer=mapping, **common)
+    log.info("data %s: %d train / %d val samples", root, len(train_ds), len(val_ds))
+
+    policy = make_ttp_policy(config).to(info.device)
+    loss = FlowMatchingLoss(policy, lambda_act=cfg.train.lambda_act,
+                            lambda_tac=cfg.train.lambda_tac,
+                            time_distribution=config.time_distribution)
+    t = cfg.train
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    scheduler = warmup_cosine(optimizer, total_steps=t.steps, warmup_ratio=t.warmup_ratio)
+    hands = {side: make_hand_model(side, mano_dir=cfg.hand.mano_dir).to(info.device)
+             for side in ("right", "left")}
+    val_loader = make_dataloader(val_ds, batch_size=cfg.eval.batch_size, shuffle=False,
+                                 num_workers=0)
+
+    def evaluate(step: int) -> dict:
+        torch.manual_seed(cfg.eval.seed)  # under fork_rng: the same noise at every evaluation
+        return evaluate_pretraining(policy=policy, batches=val_loader,
+                                    state_normalizer=norms["state"],
+                                    action_normalizer=norms["action"], hands=hands,
+                                    max_batches=cfg.eval.batches)
+
+    def batches(start: int):
+        order = ResumableBatchOrder(num_samples=len(train_ds), batch_size=t.batch_size,
+                                    seed=cfg.seed, rank=info.rank, world_size=info.world_size,
+                                    start_batch=start)
+        return torch.utils.data.DataLoader(train_ds, batch_sampler=order, collate_fn=collate_batch,
+                                           num_workers=d.num_workers,
+                                           generator=torch.Generator().manual_seed(cfg.seed))
+
+    saved_model = OmegaConf.to_container(cfg.model, resolve=True)
+
+    def check_compatible(saved: dict) -> None:
+        old = saved.get("model")
+        if old is not None and old != saved_model:
+            diff = {k: (old.get(k), saved_model.get(k)) for k in saved_model
+                    if old.get(k) != saved_model.get(k)}
+            raise SystemExit(f"{run_dir}: its checkpoint was trained with another model config "
+                             f"(field: (checkpoint, now)) {diff}; use a new run_dir or the same config")
+
+    logger = None
+    if info.is_main:
+        from torchrl.record.loggers import get_logger
+
+        logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
+    extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
+    extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
+    try:
+        result = train(
+            model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
+            batches=batches, total_steps=t.steps, dist_info=info, grad_clip=t.grad_clip,
+            autocast_dtype=torch.bfloat16 if t.bf16 else None, run_dir=run_dir,
+            checkpoint_every=t.checkpoint_every, eval_every=t.eval_every, evaluate=evaluate,
+            log_every=t.log_every, logger=logger, resume=cfg.resume,
+            extra_tensors=lambda: extra,
+            extra_state={"model": saved_model, "config": OmegaConf.to_container(cfg, resolve=True)},
+            check_compatible=check_compatible, find_unused_parameters=t.find_unused_parameters,
+        )
+    except TrainingDiverged as e:
+        raise SystemExit(f"training stopped: {e}") from None
+    finally:
+        shutdown_distributed()
+    if not info.is_main:
+        return {}
+    evals = {e["step"]: e for e in result.evals}
+    initial = {k: v for k, v in evals.get(0, {}).items() if k != "step"}
+    final = {k: v for k, v in evals.get(t.steps, {}).items() if k != "step"}
+    metrics = {
+        "initial": initial, "final": final, "steps": result.steps,
+        "wall_s": time.perf_counter() - t0, "train_wall_s": result.wall_s,
+        "resumed_from": result.resumed_from,
+        "dataset": str(root), "train_samples": len(train_ds), "val_samples": len(val_ds),
+        "last_train": result.history[-1] if result.history else None,
+        "checks": {
+            "mpjpe_ratio": final.get("mpjpe", float("nan")) / initial["mpjpe"] if initial else None,
+            "beats_hold": final.get("mpjpe", float("inf")) < final.get("mpjpe_hold", float("-inf")),
+            "beats_last_reading": final.get("tactile_error", float("inf"))
+            < final.get("tactile_error_last_reading", float("-inf")),
+        },
+    }
+    tmp = run_dir / "metrics.json.tmp"
+    tmp.write_text(json.dumps(metrics, indent=2))
+    os.replace(tmp, run_dir / "metrics.json")
+    print(_summary(initial, final, result.steps, metrics["wall_s"]))
+    print(f"run directory: {run_dir}")
+    return metrics
+
+
+@hydra.main(config_path="config", config_name="pretrain_bc", version_base=None)
+def main(cfg: DictConfig) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    run(cfg)
+
+
+if __name__ == "__main__":
+    check_overrides(sys.argv[1:], CONFIG_DIR / "pretrain_bc.yaml")
+    main()
