@@ -73,6 +73,8 @@ class VideoFileWriter:
         opts = {"g": str(gop)}
         if codec in ("libx264", "libx265", "libsvtav1"):
             opts["crf"] = str(crf)
+        if codec == "libx264":
+            opts["threads"] = "1"  # x264's threaded encoder is not byte-reproducible
         self._stream.options = opts
         self._av = av
 

@@ -1,0 +1,132 @@
+"""The embedded default dataset generator (MuJoCo offscreen rendering: marked ``sim``)."""
+
+import numpy as np
+import pytest
+
+from ttp_rl.data import lerobot_format as lf
+from ttp_rl.data import synthetic
+from ttp_rl.data.check import check_dataset
+from ttp_rl.data.reader import open_dataset
+from ttp_rl.data.samples import TactileChunkDataset
+from ttp_rl.data.synthetic import SyntheticGenerator, ensure_default_dataset, generate_dataset
+from ttp_rl.data.synthetic_tasks import VERBS
+from ttp_rl.keys import ACTION_CHUNK_KEY, HAND_NAMES, TACTILE_CHUNK_KEY, validate_ttp_tensordict
+from ttp_rl.spaces.action import slot
+
+pytestmark = pytest.mark.sim
+RIGHT, LEFT = HAND_NAMES.index("right"), HAND_NAMES.index("left")
+
+
+@pytest.fixture(scope="module")
+def generator():
+    with SyntheticGenerator(seed=7, image_size=64) as gen:
+        yield gen
+
+
+def test_same_seed_identical_different_seed_different(generator):
+    a = generator.episode(0)
+    with SyntheticGenerator(seed=7, image_size=64) as again:
+        b = again.episode(0)
+    assert a.task == b.task and set(a.frames) == set(b.frames)
+    for key in a.frames:
+        assert np.array_equal(a.frames[key], b.frames[key]), key
+    with SyntheticGenerator(seed=8, image_size=64) as other:
+        c = other.episode(0)
+    assert a.task != c.task or not np.array_equal(a.frames[lf.STATE], c.frames[lf.STATE])
+
+
+def test_episode_contents(generator):
+    ep = generator.episode(1)
+    f = ep.frames
+    t = f[lf.STATE].shape[0]
+    assert 35 <= t <= 80
+    assert f[lf.image_feature("ego")].shape == (t, 64, 64, 3)
+    # the left hand is absent: masked out of state/action, tactile unavailable
+    assert not f[lf.STATE_MASK][:, slot("left_theta")].any()
+    assert not f[lf.ACTION_MASK][:, slot("left_eef_position")].any()
+    assert f[lf.STATE_MASK][:, slot("right_theta")].all()
+    assert f[lf.STATE_MASK][:, slot("right_beta")].all()
+    assert not f[lf.ACTION_MASK][:, slot("right_beta")].any()  # state-only slot
+    assert (f[lf.TACTILE_AVAILABLE] == [False, True]).all()
+    # the action is the next frame's state
+    am = f[lf.ACTION_MASK][0]
+    assert np.array_equal(f[lf.ACTION][:-1][:, am], f[lf.STATE][1:][:, am])
+    # MANO parameters sit in the unified slots
+    assert np.allclose(f[lf.STATE][:, slot("right_theta")], f[lf.mano_feature("right", "hand_pose")])
+    assert np.allclose(f[lf.STATE][:, slot("eef_position")], f[lf.mano_feature("right", "transl")])
+    # the hand moves: wrist travels, images change
+    travel = np.linalg.norm(np.diff(f[lf.mano_feature("right", "transl")], axis=0), axis=1).sum()
+    assert travel > 0.1
+    img = f[lf.image_feature("ego")].astype(np.int16)
+    assert np.abs(img[-1] - img[0]).mean() > 1.0
+
+
+def test_contacts_start_after_approach_and_grasps_touch(generator):
+    touched = 0
+    for i in range(6):
+        ep = generator.episode(i)
+        contact = ep.frames[lf.TACTILE_RIGHT].max(axis=1) > 0  # [T]
+        assert not contact[:5].any(), f"episode {i} ({ep.task!r}) touches during the reach"
+        touched += bool(contact.any())
+        assert ep.spec.verb in VERBS and ep.task.split()[0] in ("grasp", "lift", "push", "move", "place")
+    assert touched >= 5
+
+
+def test_small_dataset_reads_back(tmp_path):
+    root = generate_dataset(tmp_path / "ds", episodes=2, seed=3, workers=1)
+    ds = open_dataset(root)
+    assert ds.num_episodes == 2 and ds.fps == synthetic.DEFAULT_FPS
+    with SyntheticGenerator(seed=3) as gen:
+        ep = gen.episode(1)
+    cols = ds.numpy_columns(1)
+    assert np.array_equal(cols[lf.STATE], ep.frames[lf.STATE])
+    assert np.array_equal(cols[lf.TACTILE_RIGHT], ep.frames[lf.TACTILE_RIGHT])
+    assert ds.task(1) == ep.task and ds.embodiment(1) == "human_mano"
+    frames = ds.frames_numpy(1, lf.image_feature("ego"))
+    assert frames.shape == ep.frames[lf.image_feature("ego")].shape
+    # lossy video, but close to what was rendered
+    err = np.abs(frames.astype(np.int16) - ep.frames[lf.image_feature("ego")]).mean()
+    assert err < 6.0
+    # the data check passes (videos decoded) and the training sampler opens it
+    assert [str(p) for p in check_dataset(root, decode=True)] == []
+    samples = TactileChunkDataset(root, chunk=32, history=4, stride=8, val_fraction=0.0,
+                                  cache_dir=tmp_path / "cache")  # fmt: skip
+    assert len(samples) == ds.num_frames
+    batch = samples.__getitems__([0, len(samples) - 1])
+    validate_ttp_tensordict(batch)
+    assert batch[ACTION_CHUNK_KEY].shape == (2, 32, 200)
+    assert batch[TACTILE_CHUNK_KEY].shape == (2, 32, 2, 351)
+
+
+def test_ensure_default_dataset_generates_once(tmp_path, monkeypatch):
+    monkeypatch.setattr(synthetic, "DEFAULT_EPISODES", 1)
+    path = ensure_default_dataset(tmp_path)
+    assert path == tmp_path / synthetic.DEFAULT_VERSION
+    info = path / lf.INFO_PATH
+    stamp = info.stat().st_mtime_ns
+    assert ensure_default_dataset(tmp_path) == path and info.stat().st_mtime_ns == stamp
+    assert [p.name for p in tmp_path.iterdir()] == [synthetic.DEFAULT_VERSION]  # no temp left
+    monkeypatch.setenv("TTP_RL_CACHE", str(tmp_path / "cache"))
+    assert synthetic.default_cache_dir() == tmp_path / "cache" / "datasets"
+
+
+def test_ensure_default_dataset_refuses_a_broken_folder(tmp_path):
+    (tmp_path / synthetic.DEFAULT_VERSION).mkdir()
+    with pytest.raises(FileExistsError, match="no meta/info.json"):
+        ensure_default_dataset(tmp_path)
+
+
+@pytest.mark.slow
+def test_worker_processes_write_the_same_dataset(tmp_path):
+    one = open_dataset(generate_dataset(tmp_path / "one", episodes=3, seed=5, workers=1))
+    two = open_dataset(generate_dataset(tmp_path / "two", episodes=3, seed=5, workers=2))
+    for ep in range(3):
+        a, b = one.numpy_columns(ep), two.numpy_columns(ep)
+        assert one.task(ep) == two.task(ep)
+        for key in a:
+            assert np.array_equal(a[key], b[key]), (ep, key)
+        # the rendered frames are identical (test above); libx264's multi-threaded encoder is
+        # not bit-reproducible run to run, so the decoded videos agree only up to coding noise
+        video = lf.image_feature("ego")
+        diff = one.frames_numpy(ep, video).astype(np.int16) - two.frames_numpy(ep, video)
+        assert np.abs(diff).mean() < 2.0
