@@ -1,0 +1,52 @@
+"""Simulated touch for ManiSkill / SAPIEN: tactile sensor, TorchRL env, transforms, tasks.
+
+``import ttp_rl.envs`` is cheap: sapien / mani_skill are imported (after
+:func:`ttp_rl.envs.vulkan.ensure_vulkan`) only when an env, a task or the sensor is first used.
+
+Public names (resolved lazily):
+
+- :class:`ManiSkillTactileEnv` (``ttp_rl.envs.env``)
+- :func:`make_tactile_env`, :class:`UnifiedActionTransform`, :class:`TactileHistoryTransform`,
+  :func:`chunked_policy` (``ttp_rl.envs.transforms``)
+- :class:`GelPadModel`, :class:`PiezoArrayModel` (``ttp_rl.envs.gel_pad``)
+- :class:`ContactTactileSensor`, :class:`ContactTactileSensorConfig`, :class:`TactilePadConfig`
+  (``ttp_rl.envs.tactile_sensor``)
+- :class:`PlugInExpert` (``ttp_rl.envs.experts.plug_in``)
+- :func:`evaluate_policy` (``ttp_rl.envs.evaluate``)
+- :func:`ensure_vulkan`, :class:`VulkanUnavailableError`, :class:`MissingAssetError`
+  (``ttp_rl.envs.vulkan``)
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_LAZY = {
+    "ManiSkillTactileEnv": "ttp_rl.envs.env",
+    "make_tactile_env": "ttp_rl.envs.transforms",
+    "UnifiedActionTransform": "ttp_rl.envs.transforms",
+    "TactileHistoryTransform": "ttp_rl.envs.transforms",
+    "chunked_policy": "ttp_rl.envs.transforms",
+    "GelPadModel": "ttp_rl.envs.gel_pad",
+    "PiezoArrayModel": "ttp_rl.envs.gel_pad",
+    "ContactTactileSensor": "ttp_rl.envs.tactile_sensor",
+    "ContactTactileSensorConfig": "ttp_rl.envs.tactile_sensor",
+    "TactilePadConfig": "ttp_rl.envs.tactile_sensor",
+    "PlugInExpert": "ttp_rl.envs.experts.plug_in",
+    "evaluate_policy": "ttp_rl.envs.evaluate",
+    "ensure_vulkan": "ttp_rl.envs.vulkan",
+    "VulkanUnavailableError": "ttp_rl.envs.vulkan",
+    "MissingAssetError": "ttp_rl.envs.vulkan",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'ttp_rl.envs' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

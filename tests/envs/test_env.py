@@ -1,0 +1,156 @@
+"""ManiSkillTactileEnv: specs, rollouts, vectorisation, determinism and faults (simulator)."""
+
+import pytest
+import torch
+from torchrl.envs import SerialEnv
+from torchrl.envs.utils import check_env_specs
+
+from ttp_rl import keys
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def env():
+    from ttp_rl.envs import ManiSkillTactileEnv
+
+    e = ManiSkillTactileEnv("TactilePlugIn-v1")
+    yield e
+    e.close()
+
+
+def _hold_action(env) -> torch.Tensor:
+    """The native pd_ee_pose action that keeps the tcp where the controller has it now."""
+    from ttp_rl.envs.transforms import unified_to_native_action
+
+    return unified_to_native_action(env.native_state()[None], control_mode="pd_ee_pose")[0]
+
+
+def test_check_env_specs(env):
+    check_env_specs(env)
+
+
+def test_keys_and_shapes(env):
+    td = env.reset()
+    assert td[keys.STATE_KEY].shape == (keys.ACTION_DIM,)
+    assert td[keys.STATE_MASK_KEY].sum() == env.embodiment.native_dim
+    assert td[keys.TACTILE_KEY].shape == (keys.NUM_HANDS, keys.NUM_TAXELS)
+    assert td[keys.TACTILE_NATIVE_KEY].shape == (2, 16, 12)
+    assert td[keys.INSTRUCTION_KEY] == "insert the plug into the socket"
+    assert int(td[keys.EMBODIMENT_KEY]) == 3  # franka_gripper
+
+
+def test_random_policy_rollout(env):
+    env.set_seed(1)
+    td = env.rollout(15, break_when_any_done=False)
+    assert td.batch_size == (15,)
+    info = td["next", keys.ENV_INFO_KEY]
+    assert not info["action_clipped"].any()  # random actions are drawn inside the spec
+    assert torch.isfinite(td["next", keys.STATE_KEY]).all() or info["physics_unstable"].any()
+
+
+def test_deterministic_for_a_seed(env):
+    outs = []
+    for _ in range(2):
+        env.set_seed(7)
+        td = env.reset()
+        actions = [_hold_action(env) for _ in range(1)] * 5
+        states = []
+        for a in actions:
+            td = env.step(td.set(keys.ACTION_KEY, a))["next"]
+            states.append(td[keys.STATE_KEY].clone())
+        second = env.reset()["info", "goal_pose"].clone()  # the next episode, too
+        outs.append((td["info", "goal_pose"].clone(), torch.stack(states), second))
+    assert all(torch.equal(a, b) for a, b in zip(outs[0], outs[1]))
+    env.set_seed(8)
+    env.reset()
+    assert not torch.equal(env.ms_env.get_info()["goal_pose"], outs[0][0])
+
+
+def test_out_of_bounds_action_is_clipped_and_counted(env):
+    env.set_seed(0)
+    td = env.reset()
+    a = _hold_action(env)
+    a[0] = 5.0  # the controller's position range is [-2, 2] m
+    nxt = env.step(td.set(keys.ACTION_KEY, a))["next"]
+    assert bool(nxt[keys.ACTION_CLIPPED_KEY]) and int(nxt[keys.ACTION_CLIP_COUNT_KEY]) == 1
+    nxt = env.step(nxt.set(keys.ACTION_KEY, _hold_action(env)))["next"]
+    assert not bool(nxt[keys.ACTION_CLIPPED_KEY]) and int(nxt[keys.ACTION_CLIP_COUNT_KEY]) == 1
+
+
+def test_nonfinite_action_is_not_sent_and_ends_the_episode(env):
+    env.set_seed(0)
+    td = env.reset()
+    hold = _hold_action(env)
+    for _ in range(3):
+        td = env.step(td.set(keys.ACTION_KEY, hold))["next"]
+    before = env.native_state()
+    bad = hold.clone()
+    bad[2] = float("nan")
+    for i in range(env.max_nonfinite_actions):
+        td = env.step(td.set(keys.ACTION_KEY, bad))["next"]
+        assert bool(td[keys.ACTION_NONFINITE_KEY])
+        assert torch.isfinite(td[keys.STATE_KEY]).all()
+        assert bool(td["truncated"]) == (i == env.max_nonfinite_actions - 1)
+    assert (env.native_state()[7:10] - before[7:10]).abs().max() < 5e-3  # the robot held
+
+
+def test_physics_blow_up_truncates_and_recovers(env):
+    env.set_seed(0)
+    td = env.reset()
+    env.ms_env.charger.set_linear_velocity(torch.full((1, 3), float("nan")))
+    td = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))["next"]
+    assert bool(td[keys.PHYSICS_UNSTABLE_KEY]) and bool(td["truncated"]) and bool(td["done"])
+    assert torch.isfinite(td[keys.STATE_KEY]).all()  # the last finite observation
+    td = env.reset()
+    td = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))["next"]
+    assert not bool(td[keys.PHYSICS_UNSTABLE_KEY])
+    assert torch.isfinite(td["info", "plug_pose"]).all()
+
+
+def test_serial_env_vectorises():
+    from ttp_rl.envs import ManiSkillTactileEnv
+
+    penv = SerialEnv(2, lambda: ManiSkillTactileEnv("TactilePlugIn-v1"))
+    try:
+        penv.set_seed(3)
+        td = penv.rollout(3, break_when_any_done=False)
+        assert td.batch_size == (2, 3)
+        goals = td["next", "info", "goal_pose"][:, 0]
+        assert not torch.equal(goals[0], goals[1])  # the two envs got different seeds
+    finally:
+        penv.close()
+
+
+def test_ood_variant_renders_the_socket_black():
+    import gymnasium as gym
+    import sapien
+
+    from ttp_rl.envs.tasks import task_module
+
+    task_module("TactilePlugInOOD-v1")
+    e = gym.make("TactilePlugInOOD-v1", num_envs=1, sim_backend="physx_cpu", render_backend="cpu")
+    try:
+        e.reset(seed=0)
+        comps = e.unwrapped.receptacle._objs[0].components
+        body = next(c for c in comps if isinstance(c, sapien.render.RenderBodyComponent))
+        colors = [p.material.base_color[:3] for s in body.render_shapes for p in s.parts]
+        assert all(max(c) < 0.05 for c in colors)
+    finally:
+        e.close()
+
+
+@pytest.mark.slow
+def test_parallel_env_vectorises():
+    from torchrl.envs import ParallelEnv
+
+    from ttp_rl.envs import ManiSkillTactileEnv
+
+    penv = ParallelEnv(2, lambda: ManiSkillTactileEnv("TactilePlugIn-v1"), mp_start_method="spawn")
+    try:
+        penv.set_seed(5)
+        td = penv.rollout(3, break_when_any_done=False)
+        assert td.batch_size == (2, 3)
+        assert td["next", keys.TACTILE_KEY].shape == (2, 3, keys.NUM_HANDS, keys.NUM_TAXELS)
+    finally:
+        penv.close()

@@ -1,0 +1,77 @@
+"""The contact tactile sensor on TactilePlugIn-v1's gripper pads (simulator)."""
+
+import pytest
+import torch
+
+from ttp_rl import keys
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def env():
+    from ttp_rl.envs.transforms import make_tactile_env
+
+    e = make_tactile_env("TactilePlugIn-v1", history_length=0)
+    yield e
+    e.close()
+
+
+def _gripper_dim(env) -> int:
+    emb = env.base_env.embodiment
+    return int(emb.unified_index()[emb.field_slice("gripper")][0])
+
+
+def _hold(env, td, opening: float, steps: int):
+    """Hold the arm where it is with the gripper at ``opening`` for ``steps`` steps."""
+    action = td[keys.STATE_KEY].clone()
+    action[_gripper_dim(env)] = opening
+    for _ in range(steps):
+        td = env.step(td.set(keys.ACTION_KEY, action))["next"]
+    return td
+
+
+def test_zero_without_contact(env):
+    env.set_seed(0)
+    td = _hold(env, env.reset(), 1.0, 12)  # open: the plug drops away
+    assert not td[keys.TACTILE_NATIVE_KEY].any()
+    assert not td[keys.TACTILE_KEY].any()
+    assert float(td["info", "pad_force"].abs().max()) == 0.0
+
+
+def test_reading_rises_with_grip_force(env):
+    sums, forces = [], []
+    for opening in (0.3, 0.15, 0.0):  # finger targets 12, 6, 0 mm on a 15 mm half-width plug
+        env.set_seed(0)
+        td = _hold(env, env.reset(), opening, 6)
+        sums.append(float(td[keys.TACTILE_NATIVE_KEY].sum()))
+        forces.append(float(td["info", "pad_force"][:, 0].sum()))
+    assert forces[0] > 0.5
+    assert forces[0] < forces[1] < forces[2]
+    assert sums[0] > 0 and sums[0] < sums[1] <= sums[2]
+
+
+def test_reading_lands_on_thumb_and_index_pads(env):
+    from ttp_rl.spaces.taxels import load_taxel_layout
+
+    env.set_seed(0)
+    td = _hold(env, env.reset(), 0.0, 4)
+    tactile = td[keys.TACTILE_KEY]  # [2, 351]
+    assert td[keys.TACTILE_AVAILABLE_KEY].tolist() == [False, True]
+    assert not tactile[0].any()  # left hand: no sensor
+    right = tactile[1]
+    assert right.min() >= 0 and right.max() <= 1
+    layout = load_taxel_layout()
+    names = list(layout.region_names)
+    region = layout.taxel_region  # [351] region index of each taxel
+    thumb = torch.isin(
+        region, torch.tensor([names.index(r) for r in ("thumb_distal", "thumb_tip")])
+    )
+    index = torch.isin(
+        region, torch.tensor([names.index(r) for r in ("index_distal", "index_tip")])
+    )
+    assert right[thumb].sum() > 0 and right[index].sum() > 0
+    assert not right[~(thumb | index)].any()
+    # both pads squeeze the plug equally: the two fingers read alike
+    native = td[keys.TACTILE_NATIVE_KEY]
+    assert torch.allclose(native[0].sum(), native[1].sum(), rtol=0.05)

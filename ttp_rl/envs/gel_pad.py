@@ -1,0 +1,190 @@
+"""Taxel fields from contact pressure: visuo-tactile gel pads and piezoresistive cell arrays.
+
+A rigid-body simulator reports a few contact points per touching pair; the sensor
+(:mod:`ttp_rl.envs.tactile_sensor`) turns them into a *contact pressure map* on the pad grid
+(the normal force of each contact spread over the taxels its geometry overlaps). The modules here
+turn that map into what the real sensor reads:
+
+- :class:`GelPadModel` (visuo-tactile gel pads, e.g. DM-Tac, TACTO-style): the elastic layer
+  spreads the load (a normalised Gaussian blur of width ``sigma``) and indents as a Winkler
+  foundation, ``d = p * thickness / young_modulus`` (m), saturating at ``max_depth`` (the gel
+  bottoms out on its backing). TACTO renders the depth from the penetrating geometry; with
+  rigid bodies the penetration is not physical, so the depth follows the force (a documented
+  deviation from TACTO).
+- :class:`PiezoArrayModel` (piezoresistive arrays, e.g. the Inspire hand's): pressure per cell
+  (Pa) after a small spread through the skin, saturating at ``max_pressure``.
+
+Both are pure tensor-in / tensor-out modules with configurable Gaussian read-out noise (seeded by
+the ``torch.Generator`` passed to ``forward``, so runs are deterministic). Readings are never
+negative. Shapes: ``pressure [*B, P, H, W]`` (Pa) -> reading ``[*B, P, H, W]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+__all__ = ["pad_grid", "gaussian_kernel1d", "GelPadModel", "PiezoArrayModel"]
+
+
+def pad_grid(size: tuple[float, float], grid: tuple[int, int]) -> torch.Tensor:
+    """Cell centres of a pad of extent ``size = (u, v)`` (m) with ``grid = (H, W)`` cells.
+
+    Rows (``H``) run along ``v``, columns (``W``) along ``u``; the pad centre is the origin.
+
+    Returns:
+        float ``[H * W, 2]``: ``(u, v)`` of each cell, row-major.
+    """
+    (su, sv), (h, w) = size, grid
+    if h < 1 or w < 1 or su <= 0 or sv <= 0:
+        raise ValueError(f"pad size {size!r} must be positive and grid {grid!r} at least 1x1")
+    u = (torch.arange(w, dtype=torch.float64) + 0.5) / w * su - su / 2  # [W]
+    v = (torch.arange(h, dtype=torch.float64) + 0.5) / h * sv - sv / 2  # [H]
+    vv, uu = torch.meshgrid(v, u, indexing="ij")  # [H, W] each
+    return torch.stack([uu.reshape(-1), vv.reshape(-1)], dim=-1)  # [H*W, 2]
+
+
+def gaussian_kernel1d(sigma_cells: float) -> torch.Tensor:
+    """Normalised 1-D Gaussian ``[2r + 1]`` (``r = ceil(2.5 sigma)``), sigma in cells."""
+    r = max(1, math.ceil(2.5 * sigma_cells))
+    x = torch.arange(-r, r + 1, dtype=torch.float32)
+    k = torch.exp(-0.5 * (x / sigma_cells) ** 2)
+    return k / k.sum()
+
+
+def _band_matrix(kernel: torch.Tensor, n: int) -> torch.Tensor:
+    """``[n, n]`` matrix of a centred 1-D convolution with zero padding."""
+    r = kernel.numel() // 2
+    idx = torch.arange(n)
+    offset = idx[None, :] - idx[:, None] + r  # [n, n]
+    valid = (offset >= 0) & (offset < kernel.numel())
+    return torch.where(valid, kernel[offset.clamp(0, kernel.numel() - 1)], torch.zeros(()))
+
+
+class _FieldModel(nn.Module):
+    def __init__(
+        self,
+        *,
+        size: tuple[float, float],
+        grid: tuple[int, int],
+        sigma: float,
+        scale: float,
+        saturation: float,
+        noise_std: float,
+    ) -> None:
+        super().__init__()
+        if not sigma >= 0 or not saturation > 0 or not noise_std >= 0:
+            raise ValueError(
+                f"need sigma >= 0 (got {sigma!r}), saturation > 0 (got {saturation!r}) and "
+                f"noise_std >= 0 (got {noise_std!r})"
+            )
+        pad_grid(size, grid)  # validates
+        self.size = (float(size[0]), float(size[1]))
+        self.grid = (int(grid[0]), int(grid[1]))
+        self.cell_area = self.size[0] * self.size[1] / (self.grid[0] * self.grid[1])
+        self.scale, self.saturation, self.noise_std = float(scale), float(saturation), noise_std
+        cell_u, cell_v = self.size[0] / self.grid[1], self.size[1] / self.grid[0]
+        if sigma > 0:
+            kv = _band_matrix(gaussian_kernel1d(sigma / cell_v), self.grid[0])  # [H, H]
+            ku = _band_matrix(gaussian_kernel1d(sigma / cell_u), self.grid[1])  # [W, W]
+            blur = torch.kron(kv, ku).T.contiguous()  # [HW, HW]: x_flat @ blur = vec(kv X ku^T)
+        else:
+            blur = torch.eye(self.grid[0] * self.grid[1])
+        self.register_buffer("blur", blur * self.scale, persistent=False)
+
+    def spread(self, pressure: torch.Tensor) -> torch.Tensor:
+        """Blur ``[*B, P, H, W]`` by the layer's Gaussian and scale it to the reading's unit
+        (zero padding: load spilling past the pad's edge is lost)."""
+        flat = pressure.flatten(-2)  # [*B, P, HW]
+        return (flat @ self.blur).unflatten(-1, self.grid)  # [*B, P, H, W]
+
+    def forward(
+        self, pressure: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Reading ``[*B, P, H, W]`` from the contact pressure map ``[*B, P, H, W]`` (Pa)."""
+        if pressure.shape[-2:] != self.grid:
+            raise ValueError(
+                f"{type(self).__name__}: pressure must be [*B, P, {self.grid[0]}, "
+                f"{self.grid[1]}], got {list(pressure.shape)}"
+            )
+        value = self.spread(pressure)
+        if self.noise_std > 0:
+            noise = torch.randn(
+                value.shape, generator=generator, dtype=value.dtype, device=value.device
+            )
+            value = value + noise * (self.noise_std * self.saturation)
+        return value.clamp(0.0, self.saturation)  # the sensor's physical range
+
+
+class GelPadModel(_FieldModel):
+    """Visuo-tactile gel pad: contact pressure map -> indentation depth field (m).
+
+    Keyword Args:
+        size: pad extent ``(u, v)`` in metres.
+        grid: ``(H, W)`` read-out resolution (rows along ``v``).
+        sigma: load spread of the gel (m).
+        thickness: gel thickness (m).
+        young_modulus: gel stiffness (Pa).
+        max_depth: saturation depth (m).
+        noise_std: Gaussian read-out noise as a fraction of ``max_depth``.
+
+    Examples:
+        >>> model = GelPadModel(size=(0.0175, 0.0185), grid=(16, 12))
+        >>> p = torch.zeros(1, 2, 16, 12); p[0, 0, 8, 6] = 2e5
+        >>> d = model(p)
+        >>> d.shape, bool(d[0, 1].sum() == 0), bool(d[0, 0, 8, 6] > 0)
+        (torch.Size([1, 2, 16, 12]), True, True)
+    """
+
+    def __init__(
+        self,
+        *,
+        size: tuple[float, float],
+        grid: tuple[int, int],
+        sigma: float = 1.0e-3,
+        thickness: float = 4.0e-3,
+        young_modulus: float = 1.0e6,
+        max_depth: float = 2.0e-3,
+        noise_std: float = 0.0,
+    ) -> None:
+        if not thickness > 0 or not young_modulus > 0:
+            raise ValueError(
+                f"thickness {thickness!r} and young_modulus {young_modulus!r} must be positive"
+            )
+        super().__init__(
+            size=size,
+            grid=grid,
+            sigma=sigma,
+            scale=thickness / young_modulus,
+            saturation=max_depth,
+            noise_std=noise_std,
+        )
+
+
+class PiezoArrayModel(_FieldModel):
+    """Piezoresistive cell array: contact pressure map -> pressure per cell (Pa).
+
+    Keyword Args:
+        size, grid, sigma, noise_std: as :class:`GelPadModel` (``sigma``: the skin's spread).
+        max_pressure: saturation pressure of a cell (Pa).
+    """
+
+    def __init__(
+        self,
+        *,
+        size: tuple[float, float],
+        grid: tuple[int, int],
+        sigma: float = 0.5e-3,
+        max_pressure: float = 2.0e5,
+        noise_std: float = 0.0,
+    ) -> None:
+        super().__init__(
+            size=size,
+            grid=grid,
+            sigma=sigma,
+            scale=1.0,
+            saturation=max_pressure,
+            noise_std=noise_std,
+        )

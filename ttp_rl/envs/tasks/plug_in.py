@@ -1,0 +1,280 @@
+"""TactilePlugIn-v1: insert a held plug into a socket by touch (paper task "PlugIn (Gripper)").
+
+Port of the paper's PlugIn task (Franka + DM-Tac visuo-tactile gripper) to ManiSkill3, built on
+ManiSkill's PlugCharger-v1 (its plug and socket geometry, its success test). See the class
+docstring for the task definition. Importing this module imports sapien / mani_skill (after
+:func:`ttp_rl.envs.vulkan.ensure_vulkan`) and registers the env ids.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ttp_rl.envs.vulkan import check_assets, import_sapien
+
+sapien = import_sapien()
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from mani_skill.envs.tasks.tabletop.plug_charger import PlugChargerEnv  # noqa: E402
+from mani_skill.envs.utils import randomization  # noqa: E402
+from mani_skill.utils.registration import register_env  # noqa: E402
+from mani_skill.utils.structs.pose import Pose  # noqa: E402
+
+from ttp_rl.envs.tactile_sensor import (  # noqa: E402
+    ContactTactileSensor,
+    ContactTactileSensorConfig,
+    panda_gel_pads,
+)
+
+__all__ = ["TactilePlugInEnv", "TactilePlugInOODEnv", "PLUG_IN_INSTRUCTION"]
+
+PLUG_IN_INSTRUCTION = "insert the plug into the socket"
+#: hand -> plug: the tcp grips the plug base's centre from above (plug frame).
+_GRIP_OFFSET = (-0.02, 0.0, 0.0)
+
+
+def _raw(pose) -> torch.Tensor:
+    """``[1, 7]`` (p, wxyz q) of a sapien pose."""
+    return torch.from_numpy(np.concatenate([pose.p, pose.q]).astype(np.float32))[None]
+
+
+def _yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
+    """``(w, x, y, z)`` quaternions ``[b, 4]`` of rotations by ``yaw [b]`` about +z."""
+    half = yaw / 2
+    zero = torch.zeros_like(half)
+    return torch.stack([half.cos(), zero, zero, half.sin()], dim=-1)
+
+
+@register_env("TactilePlugIn-v1", max_episode_steps=150)
+class TactilePlugInEnv(PlugChargerEnv):
+    """
+    **Task Description:**
+    A Franka (panda) whose parallel gripper carries two DM-Tac-like visuo-tactile gel pads holds
+    a two-pin plug and must insert it into a socket. A visual-only plate hangs over the socket's
+    mouth, so the base camera does not see the contact: alignment must come from touch.
+
+    **Randomizations:**
+    - the socket's position on the XY plane (x in [0.01, 0.1] m, y in [-0.1, 0.1] m) and its yaw
+      (pi +- pi/8), by PlugCharger-v1's own randomisation;
+    - the plug's start position in front of the socket (``start_offset_*``) and yaw;
+    - the robot's joint noise comes with the grasp: the arm is solved by IK for the start pose.
+
+    **Success Conditions:**
+    - as PlugCharger-v1: the plug within 5 mm and 0.2 rad of its inserted pose.
+
+    **Failure:**
+    - the plug is dropped (its centre falls below ``drop_height``).
+
+    Keyword Args:
+        clearance: single-side clearance of the socket's slots (m); PlugCharger's is 0.5 mm.
+        socket_color: RGBA of the socket; the OOD variant renders it black.
+        occlude_contact: hang the visual-only plate over the socket's mouth.
+        tactile_noise: read-out noise of the gel pads (fraction of saturation).
+        tactile_grid: ``(H, W)`` taxels per pad.
+        start_offset_x: range of the plug's start distance in front of the socket mouth (m).
+        start_offset_yz: half-range of the plug's lateral / vertical start offset (m).
+        start_yaw: half-range of the plug's start yaw error (rad).
+
+    ``info`` carries ``success``, ``fail``, ``obj_to_goal_dist``, ``obj_to_goal_angle``,
+    ``insertion_depth`` (m, along the socket axis, > 0 inside), ``plug_socket_force`` (N),
+    ``pad_force`` ``[1, 2, 3]`` (N per pad in the pad frame: normal, u, v), ``grasped``, and the
+    privileged ``plug_pose`` / ``goal_pose`` ``[1, 7]`` (p, wxyz q in the robot's root frame; the
+    scripted expert reads them, a learned policy must not).
+    """
+
+    SUPPORTED_ROBOTS = ["panda", "panda_wristcam"]
+    SUPPORTED_REWARD_MODES = ["none", "sparse"]
+    drop_height = 0.03
+    contact_offset = 2e-3
+    instruction = PLUG_IN_INSTRUCTION
+
+    def __init__(
+        self,
+        *args,
+        robot_uids: str = "panda",
+        clearance: float = 5e-4,
+        socket_color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0),
+        occlude_contact: bool = True,
+        tactile_noise: float = 0.0,
+        tactile_grid: tuple[int, int] = (16, 12),
+        start_offset_x: tuple[float, float] = (0.03, 0.06),
+        start_offset_yz: float = 0.01,
+        start_yaw: float = 0.1,
+        **kwargs,
+    ) -> None:
+        if not clearance > 0:
+            raise ValueError(f"TactilePlugIn: clearance must be > 0 m, got {clearance!r}")
+        self._clearance = float(clearance)
+        self.socket_color = tuple(float(c) for c in socket_color)
+        self.occlude_contact = bool(occlude_contact)
+        self.tactile_noise = float(tactile_noise)
+        self.tactile_grid = tuple(int(g) for g in tactile_grid)
+        self.start_offset_x = tuple(float(x) for x in start_offset_x)
+        self.start_offset_yz = float(start_offset_yz)
+        self.start_yaw = float(start_yaw)
+        kwargs.setdefault("robot_init_qpos_noise", 0.0)
+        super().__init__(*args, robot_uids=robot_uids, **kwargs)
+
+    # -- scene ---------------------------------------------------------------------------------
+    def _load_agent(self, options: dict):
+        from mani_skill import PACKAGE_ASSET_DIR
+
+        check_assets(f"{PACKAGE_ASSET_DIR}/robots/panda/panda_v2.urdf", what="TactilePlugIn-v1")
+        super()._load_agent(options)
+
+    def _load_scene(self, options: dict):
+        super()._load_scene(options)  # table, plug ("charger"), socket ("receptacle")
+        for comp in self.receptacle._objs[0].components:
+            if isinstance(comp, sapien.render.RenderBodyComponent):
+                for shape in comp.render_shapes:
+                    for part in getattr(shape, "parts", [shape]):
+                        part.material.base_color = list(self.socket_color)
+        if self.occlude_contact:
+            builder = self.scene.create_actor_builder()
+            mat = sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.4, 1.0])
+            builder.add_box_visual(sapien.Pose([0.03, 0.0, 0.0]), [0.05, 0.07, 0.002], material=mat)
+            builder.initial_pose = sapien.Pose(p=[0, 0, 0.17])
+            self.occluder = builder.build_kinematic(name="occluder")
+        # thin features in close contact: a 2 mm contact offset (ManiSkill's default is 2 cm)
+        # keeps PhysX from reporting dozens of speculative pairs the sensor would have to skip
+        for actor in (self.charger, self.receptacle):
+            for shape in (
+                actor._objs[0]
+                .find_component_by_type(sapien.physx.PhysxRigidBaseComponent)
+                .get_collision_shapes()
+            ):
+                shape.set_contact_offset(self.contact_offset)
+        for link in self.agent.robot.get_links():
+            if "finger" in link.name:
+                for shape in link._objs[0].get_collision_shapes():
+                    shape.set_contact_offset(self.contact_offset)
+        self.tactile = ContactTactileSensor(
+            ContactTactileSensorConfig(
+                uid="gel_pads",
+                pads=panda_gel_pads(),
+                kind="gripper_gel_pad",
+                grid=self.tactile_grid,
+                noise_std=self.tactile_noise,
+                control_dt=1.0 / self.control_freq,
+                gravity=tuple(float(g) for g in self.sim_config.scene_config.gravity),
+            ),
+            self.scene,
+            self.agent.robot,
+        )
+        self._pinocchio = self.agent.robot._objs[0].create_pinocchio_model()
+        self._tcp_index = [link.name for link in self.agent.robot.get_links()].index(
+            self.agent.ee_link_name
+        )
+
+    # -- episode -------------------------------------------------------------------------------
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)  # table, robot rest pose, socket pose, goal
+        with torch.device(self.device):
+            b = len(env_idx)
+            if self.occlude_contact:
+                self.occluder.set_pose(self.receptacle.pose * sapien.Pose(p=[0, 0, 0.07]))
+            # plug pose: in front of the socket mouth, along the goal's x axis
+            goal_p, goal_q = self.goal_pose.p, self.goal_pose.q  # [b, 3], [b, 4]
+            goal_yaw = 2 * torch.atan2(goal_q[:, 3], goal_q[:, 0])
+            back = randomization.uniform(*self.start_offset_x, size=(b,))
+            lat = randomization.uniform(-self.start_offset_yz, self.start_offset_yz, size=(b, 2))
+            yaw = goal_yaw + randomization.uniform(-self.start_yaw, self.start_yaw, size=(b,))
+            c, s = goal_yaw.cos(), goal_yaw.sin()
+            pos = goal_p.clone()
+            pos[:, 0] += -back * c - lat[:, 0] * s
+            pos[:, 1] += -back * s + lat[:, 0] * c
+            pos[:, 2] += lat[:, 1]
+            plug_q = _yaw_quat(yaw)
+            self.charger.set_pose(Pose.create_from_pq(pos, plug_q))
+            self.charger.set_linear_velocity(torch.zeros(b, 3))
+            self.charger.set_angular_velocity(torch.zeros(b, 3))
+            # arm: IK for the tcp gripping the plug base from above, fingers on the base's sides
+            tcp_world = self.charger.pose * sapien.Pose(
+                p=list(_GRIP_OFFSET), q=[0.0, 1.0, 0.0, 0.0]
+            )  # tcp z points down, y along the plug's y
+            qpos = self._solve_grasp_ik(tcp_world)
+            half_width = float(self._base_size[1])
+            qpos[:, -2:] = half_width - 2e-4  # fingers just pressing the base's sides
+            self.agent.robot.set_qpos(qpos)
+            self.agent.robot.set_qvel(torch.zeros_like(qpos))
+        self._goal_sp = self.goal_pose.sp
+        self.tactile.reset(seed=None if options is None else options.get("tactile_seed"))
+
+    def _solve_grasp_ik(self, tcp_world: Pose) -> torch.Tensor:
+        """Joint positions ``[1, 9]`` putting the tcp at ``tcp_world`` (pinocchio IK, CPU)."""
+        root = self.agent.robot.pose
+        target = (root.inv() * tcp_world).sp
+        rest = np.asarray(self.agent.keyframes["rest"].qpos, np.float64)
+        q, ok, err = self._pinocchio.compute_inverse_kinematics(
+            self._tcp_index,
+            target,
+            initial_qpos=rest,
+            active_qmask=[1] * 7 + [0, 0],
+            max_iterations=200,
+        )
+        if not ok:
+            raise RuntimeError(
+                f"TactilePlugIn: no IK solution for the start grasp at {target} (error {err})"
+            )
+        return torch.as_tensor(np.asarray(q, np.float32))[None]
+
+    # -- stepping ------------------------------------------------------------------------------
+    def _after_control_step(self):
+        self.tactile.capture()
+
+    def evaluate(self):
+        # CPU physics, one env: sapien's C++ poses are much cheaper than batched torch poses
+        plug = self.charger._objs[0].pose
+        goal = self._goal_sp
+        rel = goal.inv() * plug
+        dist = float(np.linalg.norm(plug.p - goal.p))
+        angle = 2.0 * math.acos(min(1.0, abs(float(rel.q[0]))))
+        angle = min(angle, 2 * math.pi - angle)
+        pads = self.tactile.get_obs()
+        root_inv = self.agent.robot.root._objs[0].entity_pose.inv()
+        info = dict(
+            # PlugCharger-v1's success test and metrics
+            obj_to_goal_dist=torch.tensor([dist]),
+            obj_to_goal_angle=torch.tensor([angle]),
+            success=torch.tensor([dist <= 5e-3 and angle <= 0.2]),
+            insertion_depth=torch.tensor([float(rel.p[0]) + self._peg_size[0] * 2]),
+            plug_socket_force=torch.tensor([self._plug_socket_force()]),
+            pad_force=pads["force"],
+            grasped=(pads["force"][:, :, 0] > 0.5).all(-1),
+            fail=torch.tensor([float(plug.p[2]) < self.drop_height]),
+            plug_pose=_raw(root_inv * plug),  # [1, 7] robot root frame
+            goal_pose=_raw(root_inv * goal),  # [1, 7] robot root frame
+        )
+        return info
+
+    def _plug_socket_force(self) -> float:
+        """Norm of the contact force (N) between plug and socket at the last sim step."""
+        plug, socket = self.charger._objs[0], self.receptacle._objs[0]
+        total = np.zeros(3)
+        for contact in self.tactile.contacts:
+            b0, b1 = contact.bodies
+            if b0 is plug and b1 is socket:
+                sign = 1.0
+            elif b1 is plug and b0 is socket:
+                sign = -1.0
+            else:
+                continue
+            for pt in contact.points:
+                total += np.asarray(pt.impulse, np.float64) * sign
+        return float(np.linalg.norm(total)) / self.scene.timestep
+
+    def _get_obs_extra(self, info: dict):
+        obs = super()._get_obs_extra(info)
+        pads = self.tactile.get_obs()
+        obs.update(tactile_field=pads["field"].flatten(1), tactile_force=pads["force"].flatten(1))
+        return obs
+
+
+@register_env("TactilePlugInOOD-v1", max_episode_steps=150)
+class TactilePlugInOODEnv(TactilePlugInEnv):
+    """TactilePlugIn-v1's out-of-distribution split: the socket is rendered black (the paper
+    paints it black). Everything else is as TactilePlugIn-v1."""
+
+    def __init__(self, *args, socket_color=(0.02, 0.02, 0.02, 1.0), **kwargs) -> None:
+        super().__init__(*args, socket_color=socket_color, **kwargs)

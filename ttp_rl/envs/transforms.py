@@ -1,0 +1,268 @@
+"""TorchRL transforms for ttp_rl's envs: unified actions, strided tactile history, action chunks.
+
+- :class:`UnifiedActionTransform`: the policy writes the unified 200-dim action; the transform
+  reads it back through the embodiment's adapter and converts it to the ManiSkill controller's
+  native action (``pd_ee_pose``: tcp position + XYZ Euler angles + gripper; ``pd_joint_pos``: 7
+  joints + gripper).
+- :class:`TactileHistoryTransform`: the strided history ``[o_{t-d(L-1)}, ..., o_t]`` of the
+  unified touch, online, with the same convention as :func:`ttp_rl.spaces.history.
+  strided_history` (entries before the episode start repeat its first frame and are flagged).
+- :func:`chunked_policy`: executes predicted action chunks ``("vla_action", "chunk")
+  [*B, K, 200]`` one step at a time with TorchRL's :class:`~torchrl.modules.
+  MultiStepActorWrapper` (open loop, or receding horizon with ``replan_interval``).
+- :func:`make_tactile_env`: a :class:`ManiSkillTactileEnv` with these transforms (and
+  :class:`~torchrl.envs.InitTracker`), from explicit keyword arguments.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
+
+from ttp_rl import keys
+
+__all__ = [
+    "GRIPPER_Q_MIN",
+    "GRIPPER_Q_MAX",
+    "unified_to_native_action",
+    "native_to_unified_action",
+    "UnifiedActionTransform",
+    "TactileHistoryTransform",
+    "chunked_policy",
+    "make_tactile_env",
+]
+
+#: the panda gripper controller's normalised range [-1, 1] spans these finger targets (m);
+#: the unified gripper opening o in [0, 1] is the finger target / 0.04.
+GRIPPER_Q_MIN, GRIPPER_Q_MAX = -0.01, 0.04
+_FINGER_OPEN = 0.04
+CONTROL_MODES = ("pd_ee_pose", "pd_joint_pos")
+
+
+def _rc():
+    from ttp_rl.envs.vulkan import import_sapien
+
+    import_sapien()
+    from mani_skill.utils.geometry import rotation_conversions
+
+    return rotation_conversions
+
+
+def _check_mode(control_mode: str) -> None:
+    if control_mode not in CONTROL_MODES:
+        raise ValueError(
+            f"unified actions support control_mode {CONTROL_MODES}, got {control_mode!r}"
+        )
+
+
+def unified_to_native_action(native14: torch.Tensor, *, control_mode: str) -> torch.Tensor:
+    """``franka_gripper`` native vector ``[*B, 14]`` -> controller action.
+
+    ``pd_ee_pose``: ``[*B, 7]`` = tcp position (root frame), XYZ Euler angles, gripper in
+    [-1, 1]; the joint dims are not executed by this controller. ``pd_joint_pos``: ``[*B, 8]``
+    = 7 joints, gripper; the eef dims are not executed.
+    """
+    _check_mode(control_mode)
+    opening = native14[..., 13:14]
+    grip = (opening * _FINGER_OPEN - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
+    if control_mode == "pd_joint_pos":
+        return torch.cat([native14[..., :7], grip], dim=-1)  # [*B, 8]
+    rc = _rc()
+    rot = rc.axis_angle_to_matrix(native14[..., 10:13])  # [*B, 3, 3]
+    euler = rc.matrix_to_euler_angles(rot, "XYZ")  # [*B, 3]
+    return torch.cat([native14[..., 7:10], euler, grip], dim=-1)  # [*B, 7]
+
+
+def native_to_unified_action(
+    action: torch.Tensor, state14: torch.Tensor, *, control_mode: str
+) -> torch.Tensor:
+    """Controller action -> ``franka_gripper`` native vector ``[*B, 14]``.
+
+    The dims the controller does not set are taken from the current native state ``state14``
+    (joints for ``pd_ee_pose``; eef pose for ``pd_joint_pos``), so the vector is a consistent
+    target.
+    """
+    _check_mode(control_mode)
+    grip = (action[..., -1:] + 1) / 2 * (GRIPPER_Q_MAX - GRIPPER_Q_MIN) + GRIPPER_Q_MIN
+    opening = grip / _FINGER_OPEN
+    if control_mode == "pd_joint_pos":
+        return torch.cat([action[..., :7], state14[..., 7:13], opening], dim=-1)
+    rc = _rc()
+    rot = rc.euler_angles_to_matrix(action[..., 3:6], "XYZ")
+    aa = rc.matrix_to_axis_angle(rot)
+    return torch.cat([state14[..., :7], action[..., :3], aa, opening], dim=-1)  # [*B, 14]
+
+
+class UnifiedActionTransform(Transform):
+    """The policy acts in the unified 200-dim space; the env receives its native action.
+
+    The action spec seen by the policy becomes ``Unbounded([*B, 200])``; on the way in
+    (``inv``), ``embodiment.from_unified(strict=False, validate=False)`` reads the native vector
+    (unused unified dims are ignored: they are a policy's free outputs), and
+    :func:`unified_to_native_action` converts it. Non-finite values pass through unchanged so
+    that the env flags them (it never sends them to the simulator).
+
+    Keyword Args:
+        embodiment: registry name (``"franka_gripper"``).
+        control_mode: the env's controller.
+    """
+
+    def __init__(self, *, embodiment: str = "franka_gripper", control_mode: str = "pd_ee_pose"):
+        super().__init__(in_keys_inv=[keys.ACTION_KEY], out_keys_inv=[keys.ACTION_KEY])
+        _check_mode(control_mode)
+        from ttp_rl.spaces.embodiments import get_embodiment
+
+        self.embodiment = get_embodiment(embodiment)
+        self.control_mode = control_mode
+
+    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+        native = self.embodiment.from_unified(action, strict=False, validate=False)
+        return unified_to_native_action(native, control_mode=self.control_mode)
+
+    def transform_action_spec(self, action_spec):
+        return Unbounded((*action_spec.shape[:-1], keys.ACTION_DIM), device=action_spec.device)
+
+    def transform_input_spec(self, input_spec):
+        input_spec = input_spec.clone()
+        full = input_spec["full_action_spec"]
+        full[keys.ACTION_KEY] = self.transform_action_spec(full[keys.ACTION_KEY])
+        return input_spec
+
+
+class TactileHistoryTransform(Transform):
+    """Appends the strided tactile history to every observation.
+
+    Writes ``("observation", "tactile_history")`` float ``[*B, L, hands, 351]`` (oldest first,
+    the last entry is the current reading) and ``("observation", "tactile_history_is_pad")``
+    bool ``[*B, L]`` (True for entries before the episode start, which repeat its first frame),
+    the convention of :func:`ttp_rl.spaces.history.strided_history`.
+
+    Keyword Args:
+        length: ``L`` (4 in the paper).
+        stride: ``d`` in env steps (8 in the paper).
+    """
+
+    def __init__(self, *, length: int = 4, stride: int = 8) -> None:
+        if length < 1 or stride < 1:
+            raise ValueError(f"length and stride must be >= 1, got {length!r}, {stride!r}")
+        super().__init__(
+            in_keys=[keys.TACTILE_KEY],
+            out_keys=[keys.TACTILE_HISTORY_KEY, keys.TACTILE_HISTORY_IS_PAD_KEY],
+        )
+        self.length, self.stride = int(length), int(stride)
+        self.span = (self.length - 1) * self.stride + 1
+        self._buffer: torch.Tensor | None = None  # [*B, span, hands, 351], newest last
+        self._count: torch.Tensor | None = None  # long [*B]: frames seen this episode
+
+    def _emit(self, td: TensorDictBase) -> TensorDictBase:
+        idx = torch.arange(self.length) * self.stride  # [L] offsets into the buffer
+        history = self._buffer[..., idx, :, :]  # [*B, L, hands, 351]
+        age = (self.length - 1 - torch.arange(self.length)) * self.stride  # [L] steps back
+        is_pad = age > (self._count.unsqueeze(-1) - 1)  # [*B, L]
+        td.set(keys.TACTILE_HISTORY_KEY, history.clone())
+        td.set(keys.TACTILE_HISTORY_IS_PAD_KEY, is_pad)
+        return td
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        obs = tensordict_reset.get(keys.TACTILE_KEY)  # [*B, hands, 351]
+        fresh = obs.unsqueeze(-3).expand(*obs.shape[:-2], self.span, *obs.shape[-2:]).clone()
+        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        if self._buffer is None or reset is None or self._buffer.shape != fresh.shape:
+            self._buffer = fresh
+            self._count = torch.ones(obs.shape[:-2], dtype=torch.long)
+        else:
+            mask = reset.reshape(obs.shape[:-2])
+            self._buffer[mask] = fresh[mask]
+            self._count[mask] = 1
+        return self._emit(tensordict_reset)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        obs = next_tensordict.get(keys.TACTILE_KEY)
+        if self._buffer is None:
+            raise RuntimeError("TactileHistoryTransform: step before reset")
+        self._buffer = torch.cat([self._buffer[..., 1:, :, :], obs.unsqueeze(-3)], dim=-3)
+        self._count = self._count + 1
+        return self._emit(next_tensordict)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        spec = observation_spec[keys.TACTILE_KEY]
+        lead = spec.shape[:-2]
+        observation_spec[keys.TACTILE_HISTORY_KEY] = Bounded(
+            0.0, 1.0, (*lead, self.length, *spec.shape[-2:]), device=spec.device
+        )
+        observation_spec[keys.TACTILE_HISTORY_IS_PAD_KEY] = Bounded(
+            0, 1, (*lead, self.length), dtype=torch.bool, device=spec.device
+        )
+        return observation_spec
+
+
+def chunked_policy(actor, *, n_steps: int, replan_interval: int | None = None):
+    """Execute an actor's action chunks one step at a time (TorchRL's MultiStepActorWrapper).
+
+    Args:
+        actor: a TensorDict module writing ``("vla_action", "chunk")`` ``[*B, K, 200]``.
+
+    Keyword Args:
+        n_steps: ``K``, the chunk length.
+        replan_interval: re-query the actor after this many steps (``None``: open loop, the
+            whole chunk is executed).
+
+    The env must carry :class:`~torchrl.envs.InitTracker` (``make_tactile_env`` adds it).
+    """
+    from torchrl.modules import MultiStepActorWrapper
+
+    return _BatchedCall(
+        MultiStepActorWrapper(
+            actor,
+            n_steps=n_steps,
+            action_keys=[keys.ACTION_KEY],
+            chunk_keys=[keys.ACTION_CHUNK_KEY],
+            replan_interval=replan_interval,
+        )
+    )
+
+
+class _BatchedCall(TensorDictModuleBase):
+    """Calls ``module`` on a batch of one when the env is unbatched (``batch_size == []``).
+
+    MultiStepActorWrapper gives an unbatched tensordict's chunk a leading batch dim of 1 (from
+    the ``[1]``-shaped ``is_init`` flag) and then emits a ``[1, 200]`` action; calling it on
+    ``td.unsqueeze(0)`` and squeezing back keeps the env's action ``[200]``.
+    """
+
+    def __init__(self, module) -> None:
+        super().__init__()
+        self.module = module
+        self.in_keys, self.out_keys = module.in_keys, module.out_keys
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims:
+            return self.module(tensordict)
+        out = self.module(tensordict.unsqueeze(0)).squeeze(0)
+        return tensordict.update(out)
+
+
+def make_tactile_env(
+    env_id: str = "TactilePlugIn-v1",
+    *,
+    unified_action: bool = True,
+    history_length: int = 4,
+    history_stride: int = 8,
+    **env_kwargs,
+) -> TransformedEnv:
+    """``ManiSkillTactileEnv(env_id, **env_kwargs)`` with InitTracker, the unified action map
+    (``unified_action=True``) and the tactile history (``history_length > 0``)."""
+    from ttp_rl.envs.env import ManiSkillTactileEnv
+
+    env = ManiSkillTactileEnv(env_id, **env_kwargs)
+    transforms = [InitTracker()]
+    if unified_action:
+        transforms.append(
+            UnifiedActionTransform(embodiment=env.embodiment.name, control_mode=env.control_mode)
+        )
+    if history_length > 0:
+        transforms.append(TactileHistoryTransform(length=history_length, stride=history_stride))
+    return TransformedEnv(env, Compose(*transforms))
