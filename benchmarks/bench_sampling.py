@@ -1,0 +1,131 @@
+# ruff: noqa: E402  (OMP_WAIT_POLICY must be set before torch loads OpenMP)
+"""Sampling speed of the TTP policy: KV-cached vs. recompute-everything Euler sampling.
+
+Runs the tiny config at batch 1 (``--quick``: fewer repeats). Both schedules are timed
+interleaved (median of ``--repeats`` rounds) so that load from other processes hits both alike;
+FLOPs are counted with ``torch.utils.flop_counter`` (attention included, see
+:func:`_attention_flops`). The LAST line printed is one JSON object:
+``steps``, ``ms_cached``, ``ms_uncached``, ``speedup`` (uncached / cached), ``flops_ratio``
+(uncached / cached FLOPs), ``efficiency`` (speedup / flops_ratio), ``ms_one_forward`` (one
+training-style forward: encode the query + one velocity), the token counts and the FLOPs.
+
+    python benchmarks/bench_sampling.py [--quick] [--threads 2] [--dtype float32|bfloat16]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+# On a shared machine, OpenMP threads that spin while waiting steal the cores from each other
+# (measured here: 2-thread batch-1 sampling 5x slower under load); PASSIVE makes them sleep.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from ttp_rl.modules import TTPConfig, make_fake_batch, make_ttp_policy
+from ttp_rl.modules.model import Observation
+
+
+def _observation(policy, td) -> Observation:
+    specs = policy.sampler_module.module.specs
+    return Observation(*(td.get(s.key) for s in specs))
+
+
+def _attention_flops() -> dict:
+    """FLOP formulas for the CPU flash-attention kernels, which ``FlopCounterMode`` does not count
+    by itself (it would report 0 FLOPs for every attention on this CPU)."""
+    from torch.utils.flop_counter import sdpa_backward_flop_count, sdpa_flop_count
+
+    aten = torch.ops.aten
+
+    def forward(query, key, value, *args, out_shape=None, **kwargs):
+        return sdpa_flop_count(query, key, value)
+
+    def backward(grad_out, query, key, value, *args, out_shape=None, **kwargs):
+        return sdpa_backward_flop_count(grad_out, query, key, value)
+
+    return {aten._scaled_dot_product_flash_attention_for_cpu: forward,
+            aten._scaled_dot_product_flash_attention_for_cpu_backward: backward}
+
+
+def _flops(fn) -> int:
+    with FlopCounterMode(display=False, custom_mapping=_attention_flops()) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def _time(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return (time.perf_counter() - start) * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--dtype", choices=["float32", "bfloat16"], default="float32")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    repeats = args.repeats or (5 if args.quick else 15)
+    cfg = TTPConfig.tiny()
+    dtype = getattr(torch, args.dtype)
+    policy = make_ttp_policy(cfg, tokenize=False).eval()
+    policy.model.to(dtype)
+    td = make_fake_batch(cfg, 1, targets=False, generator=torch.Generator().manual_seed(0))
+    obs = _observation(policy, td)
+    obs = obs._replace(state=obs.state.to(dtype), tactile_history=obs.tactile_history.to(dtype))
+    sampler, model = policy.sampler, policy.model
+    steps = sampler.num_steps
+
+    def cached():
+        return sampler.sample(obs, use_cache=True)
+
+    def uncached():
+        return sampler.sample(obs, use_cache=False)
+
+    noise = torch.randn(1, cfg.chunk, 200, dtype=dtype)
+    noise_t = torch.randn(1, cfg.chunk, 2, 351, dtype=dtype)
+    tau = torch.full((1,), 0.5, dtype=dtype)
+
+    def one_forward():
+        return model(obs, noise, tau, noise_t, tau)
+
+    with torch.inference_mode():
+        torch.manual_seed(1)
+        a_c, _ = cached()
+        torch.manual_seed(1)
+        a_u, _ = uncached()
+        max_diff = (a_c.float() - a_u.float()).abs().max()
+        flops_c, flops_u = _flops(cached), _flops(uncached)
+        for _ in range(2):  # warm-up
+            cached(), uncached(), one_forward()
+        t_c, t_u, t_f = [], [], []
+        for _ in range(repeats):
+            t_c.append(_time(cached))
+            t_u.append(_time(uncached))
+            t_f.append(_time(one_forward))
+    ms_c, ms_u, ms_f = (statistics.median(t) for t in (t_c, t_u, t_f))
+    speedup, ratio = ms_u / ms_c, flops_u / flops_c
+    result = {
+        "config": "tiny", "batch": 1, "dtype": args.dtype, "threads": args.threads,
+        "steps": steps, "ms_cached": round(ms_c, 2), "ms_uncached": round(ms_u, 2),
+        "speedup": round(speedup, 3), "flops_ratio": round(ratio, 3),
+        "efficiency": round(speedup / ratio, 3), "ms_one_forward": round(ms_f, 2),
+        "gflops_cached": round(flops_c / 1e9, 3), "gflops_uncached": round(flops_u / 1e9, 3),
+        "query_tokens": cfg.num_query_tokens, "answer_tokens": cfg.num_answer_tokens,
+        "image_tokens": cfg.num_image_tokens, "max_abs_diff": float(max_diff),
+        "repeats": repeats,
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

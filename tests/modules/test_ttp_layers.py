@@ -1,0 +1,103 @@
+"""Encoders and transformer layers: shapes, masking, and the packed schedule's equivalence."""
+
+import torch
+
+from ttp_rl.modules.encoders import (
+    ActionChunkEncoder,
+    ImagePatchEncoder,
+    StateEncoder,
+    TactileChunkEncoder,
+    TactileHistoryEncoder,
+    TextEncoder,
+    TimeEmbedding,
+)
+from ttp_rl.modules.transformer import (
+    ExpertBlock,
+    ExpertLinear,
+    TransformerBlock,
+    packed_attention,
+    packed_mask,
+)
+
+
+def test_encoder_shapes():
+    img = ImagePatchEncoder(width=16, image_size=16, patch_size=4, num_views=2)
+    assert img(torch.randint(0, 256, (3, 2, 3, 16, 16), dtype=torch.uint8)).shape == (3, 32, 16)
+    assert TextEncoder(width=16, vocab_size=259, max_len=8)(torch.zeros(3, 5, dtype=torch.long)).shape == (3, 5, 16)
+    st = StateEncoder(width=16, action_dim=200)
+    assert st(torch.randn(3, 200), torch.ones(3, 200, dtype=torch.bool)).shape == (3, 1, 16)
+    hist = TactileHistoryEncoder(width=16, history=4, num_hands=2, num_taxels=351)
+    assert hist(torch.rand(3, 4, 2, 351), torch.ones(3, 2, dtype=torch.bool)).shape == (3, 4, 16)
+    act = ActionChunkEncoder(width=16, chunk=6, action_dim=200)
+    t = TimeEmbedding(width=16)(torch.rand(3))
+    assert t.shape == (3, 16)
+    assert act(torch.randn(3, 6, 200), t).shape == (3, 6, 16)
+    tac = TactileChunkEncoder(width=16, chunk=6, num_hands=2, num_taxels=351)
+    assert tac(torch.randn(3, 6, 2, 351), t, torch.ones(3, 2, dtype=torch.bool)).shape == (3, 6, 16)
+
+
+def test_masked_inputs_do_not_matter():
+    st = StateEncoder(width=16, action_dim=200)
+    mask = torch.zeros(2, 200, dtype=torch.bool)
+    mask[:, :10] = True
+    s = torch.randn(2, 200)
+    s2 = s.clone()
+    s2[:, 10:] = float("nan")  # unused dims may hold anything
+    assert torch.equal(st(s, mask), st(s2, mask))
+    tac = TactileChunkEncoder(width=16, chunk=3, num_hands=2, num_taxels=351)
+    avail = torch.tensor([[True, False]])
+    x = torch.randn(1, 3, 2, 351)
+    x2 = x.clone()
+    x2[:, :, 1] = 1e6  # the hand without a sensor
+    tau = torch.randn(1, 16)  # a time embedding
+    assert torch.equal(tac(x, tau, avail), tac(x2, tau, avail))
+    assert not torch.equal(tac(x, tau, avail), tac(x, tau, torch.ones(1, 2, dtype=torch.bool)))
+
+
+def test_expert_linear_is_per_expert_matmul():
+    lin = ExpertLinear(3, 5, 7)
+    x = torch.randn(3, 2, 4, 5)
+    y = lin(x)
+    for e in range(3):
+        torch.testing.assert_close(y[e], x[e] @ lin.weight[e])
+
+
+def _blocks(kv_heads):
+    torch.manual_seed(0)
+    q = TransformerBlock(24, 4, kv_heads, 8, 48)
+    a = ExpertBlock(2, 16, 4, kv_heads, 8, 32)
+    return q, a
+
+
+def test_packed_equals_query_then_answer_and_query_ignores_answer():
+    for kv_heads in (4, 2):  # MHA and grouped-query attention
+        qb, ab = _blocks(kv_heads)
+        xq, xa = torch.randn(2, 7, 24), torch.randn(2, 2, 5, 16)
+        qmask = torch.ones(2, 7, dtype=torch.bool)
+        qmask[1, 5:] = False
+        amask = torch.ones(2, 10, dtype=torch.bool)
+        amask[0, [3, 4, 8, 9]] = False
+        yq, (k, v) = qb(xq, qmask)
+        assert k.shape == (2, kv_heads, 7, 8)
+        ya = ab(xa, k, v, torch.cat([qmask, amask], 1))
+        mask = packed_mask(qmask, amask)
+        assert mask.shape == (2, 17, 17) and not mask[:, :7, 7:].any()
+        pq, pa = packed_attention(qb, ab, xq, xa, mask)
+        torch.testing.assert_close(pq, yq)
+        torch.testing.assert_close(pa, ya)
+        pq2, _ = packed_attention(qb, ab, xq, xa * 10 + 3, mask)
+        torch.testing.assert_close(pq2, yq)  # the query never attends to the answer
+
+
+def test_padded_answer_keys_are_not_attended():
+    qb, ab = _blocks(4)
+    xq, xa = torch.randn(1, 7, 24), torch.randn(2, 1, 5, 16)
+    qmask = torch.ones(1, 7, dtype=torch.bool)
+    amask = torch.ones(1, 10, dtype=torch.bool)
+    amask[0, [4, 9]] = False  # step 4 of both experts is padding
+    _, (k, v) = qb(xq, qmask)
+    xa2 = xa.clone()
+    xa2[:, :, 4] = 1e4
+    keys = torch.cat([qmask, amask], 1)
+    y, y2 = ab(xa, k, v, keys), ab(xa2, k, v, keys)
+    torch.testing.assert_close(y[:, :, :4], y2[:, :, :4])

@@ -1,0 +1,102 @@
+"""The one sampler: Euler integration, KV cache vs. recompute, output units."""
+
+import pytest
+import torch
+
+from ttp_rl import keys
+from ttp_rl.modules import euler_integrate, make_fake_batch, make_ttp_policy
+from ttp_rl.modules.model import Observation
+from ttp_rl.objectives import tactile_from_flow, tactile_to_flow
+
+
+def test_euler_is_exact_for_a_constant_velocity():
+    x0 = [torch.randn(3, 4), torch.randn(3, 2, 5), None]
+    v = [torch.randn(3, 4), torch.randn(3, 2, 5), None]
+    for steps in (1, 4, 10):
+        x1 = euler_integrate(lambda x, t, i: v, x0, steps)
+        torch.testing.assert_close(x1[0], x0[0] + v[0])
+        torch.testing.assert_close(x1[1], x0[1] + v[1])
+        assert x1[2] is None
+    times = []
+    euler_integrate(lambda x, t, i: times.append((t, i)) or [torch.zeros(1)], [torch.zeros(1)], 4)
+    assert times == [(0.0, 0), (0.25, 1), (0.5, 2), (0.75, 3)]
+    with pytest.raises(ValueError, match="num_steps"):
+        euler_integrate(lambda x, t, i: x, [torch.zeros(1)], 0)
+
+
+def _obs(policy, td):
+    specs = policy.sampler_module.module.specs
+    return Observation(*(td.get(s.key).reshape(-1, *td.get(s.key).shape[1:]) for s in specs))
+
+
+@pytest.mark.parametrize("changes", [{}, {"mpg": False}, {"tactile_expert": False},
+                                     {"kv_heads": 1}])
+def test_cached_and_uncached_sampling_agree(micro_factory, changes):
+    cfg = micro_factory(**changes)
+    torch.manual_seed(0)
+    policy = make_ttp_policy(cfg, tokenize=False)
+    td = make_fake_batch(cfg, 3, targets=False, generator=torch.Generator().manual_seed(1))
+    obs = _obs(policy, td)
+    results = []
+    for use_cache in (True, False):
+        torch.manual_seed(7)
+        with torch.no_grad():
+            results.append(policy.sampler.sample(obs, use_cache=use_cache))
+    (a1, t1), (a2, t2) = results
+    torch.testing.assert_close(a1, a2, rtol=1e-4, atol=1e-4)
+    if cfg.tactile_expert:
+        torch.testing.assert_close(t1, t2, rtol=1e-4, atol=1e-4)
+    else:
+        assert t1 is None and t2 is None
+
+
+def test_sampler_integrates_the_model_velocity(micro_factory):
+    cfg = micro_factory(mpg=False)
+    torch.manual_seed(0)
+    policy = make_ttp_policy(cfg, tokenize=False)
+    td = make_fake_batch(cfg, 2, targets=False)
+    obs = _obs(policy, td)
+    model = policy.model
+    noise_act, noise_tac = torch.randn(2, cfg.chunk, 200), torch.randn(2, cfg.chunk, 2, 351)
+    with torch.no_grad():
+        a, t = policy.sampler.sample(obs, noise_act=noise_act, noise_tac=noise_tac, num_steps=1)
+        tau = torch.zeros(2)
+        v_act, v_tac, _ = model(obs, noise_act, tau, noise_tac, tau)
+    torch.testing.assert_close(a, noise_act + v_act)
+    torch.testing.assert_close(t, tactile_from_flow(noise_tac + v_tac))
+
+
+def test_tactile_units_round_trip():
+    x = torch.rand(5, 2, 351)
+    torch.testing.assert_close(tactile_from_flow(tactile_to_flow(x)), x)
+    assert tactile_to_flow(torch.tensor([0.0, 1.0])).tolist() == [-1.0, 1.0]
+
+
+def test_policy_outputs_tactile_in_data_units(micro_factory):
+    cfg = micro_factory()
+    policy = make_ttp_policy(cfg)
+    out = policy(make_fake_batch(cfg, 2, targets=False))
+    tac = out.get(keys.TACTILE_SAMPLE_KEY)
+    # an untrained model's samples are noise mapped from flow space: centred on 0.5, not clipped
+    assert tac.mean().sub(0.5).abs() < 0.5
+    assert (tac < 0).any() and (tac > 1).any()
+
+
+def test_in_place_kv_buffers_match_concatenation(micro_factory):
+    cfg = micro_factory()
+    torch.manual_seed(0)
+    policy = make_ttp_policy(cfg, tokenize=False)
+    obs = _obs(policy, make_fake_batch(cfg, 2, targets=False))
+    torch.manual_seed(3)
+    a_grad, t_grad = policy.sampler.sample(obs)  # autograd on: concatenated keys/values
+    torch.manual_seed(3)
+    with torch.no_grad():
+        a_buf, t_buf = policy.sampler.sample(obs)  # in-place KV-cache buffers
+    torch.testing.assert_close(a_grad.detach(), a_buf)
+    torch.testing.assert_close(t_grad.detach(), t_buf)
+    with pytest.raises(RuntimeError, match="no_grad"):
+        policy.model.encode_query(obs, reserve=True)
+    with torch.no_grad():
+        ctx = policy.model.encode_query(obs, reserve=True)
+    assert ctx.reserved == 2 * cfg.chunk
+    assert ctx.kv[0][0].shape[2] == ctx.mask.shape[1] + 2 * cfg.chunk

@@ -1,0 +1,116 @@
+"""The action expert and the tactile expert (Mixture-of-Transformers answer stream).
+
+As in Being-H0.5, each layer of the understanding expert is paired with an expert layer whose own
+weights process the answer tokens, which attend to that layer's query keys/values and to the
+answer itself (:class:`~ttp_rl.modules.transformer.ExpertBlock`). TTP's answer holds two experts
+stacked on a leading axis: ``e = 0`` the action expert (``K`` noisy action tokens) and ``e = 1``
+the tactile expert (``K`` noisy tactile tokens); with ``tactile_expert=False`` only the first
+exists ("w/o tac-pred"). Each expert decodes a velocity for its own modality, after MPG.
+
+Shapes: answer tokens ``[E, B, K, W_e]``; action ``[B, K, 200]``; tactile (flow space, see
+:func:`ttp_rl.objectives.flow_matching.tactile_to_flow`) ``[B, K, hands, 351]``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ttp_rl.modules.encoders import ActionChunkEncoder, TactileChunkEncoder, TimeEmbedding
+from ttp_rl.modules.mpg import ManifoldPreservingGate
+from ttp_rl.modules.transformer import ExpertBlock, ExpertRMSNorm
+
+__all__ = ["TTPExperts"]
+
+
+class TTPExperts(nn.Module):
+    """Encoders, MoT layers, MPG and velocity heads of the answer stream.
+
+    Keyword Args:
+        width: ``W_e``. depth: layers (= the understanding expert's). heads, kv_heads, head_dim:
+            attention shape shared with the understanding expert. mlp_hidden: SwiGLU size.
+        chunk: ``K``. action_dim, num_hands, num_taxels: output sizes.
+        tactile_expert: build the tactile expert.
+        mpg: build the gate; mpg_dim, mpg_projections, mpg_lambda, mpg_tau: its parameters.
+    """
+
+    def __init__(self, *, width: int, depth: int, heads: int, kv_heads: int, head_dim: int,
+                 mlp_hidden: int, chunk: int, action_dim: int, num_hands: int, num_taxels: int,
+                 tactile_expert: bool, mpg: bool, mpg_dim: int, mpg_projections: int,
+                 mpg_lambda: float, mpg_tau: float) -> None:
+        super().__init__()
+        self.num_experts = 2 if tactile_expert else 1
+        self.chunk = chunk
+        self.tactile_expert = tactile_expert
+        self.num_hands, self.num_taxels = num_hands, num_taxels
+        self.time = TimeEmbedding(width=width)  # shared by both experts, one call per forward
+        self.action_in = ActionChunkEncoder(width=width, chunk=chunk, action_dim=action_dim)
+        self.action_out = nn.Linear(width, action_dim)
+        if tactile_expert:
+            self.tactile_in = TactileChunkEncoder(width=width, chunk=chunk, num_hands=num_hands,
+                                                  num_taxels=num_taxels)
+            self.tactile_out = nn.Linear(width, num_hands * num_taxels)
+        self.blocks = nn.ModuleList(
+            ExpertBlock(self.num_experts, width, heads, kv_heads, head_dim, mlp_hidden)
+            for _ in range(depth)
+        )
+        self.norm = ExpertRMSNorm(self.num_experts, width)
+        self.mpg = (
+            ManifoldPreservingGate(width=width, dim=mpg_dim, num_projections=mpg_projections,
+                                   lam=mpg_lambda, tau=mpg_tau, num_anchors=self.num_experts)
+            if mpg else None
+        )
+
+    def embed(self, x_act: torch.Tensor, tau_act: torch.Tensor, x_tac: torch.Tensor | None,
+              tau_tac: torch.Tensor | None, tactile_available: torch.Tensor) -> torch.Tensor:
+        """Answer tokens ``[E, B, K, W_e]`` from the noisy chunks and their flow times ``[B]``."""
+        if not self.tactile_expert:
+            return self.action_in(x_act, self.time(tau_act))[None]  # [1, B, K, W_e]
+        if x_tac is None or tau_tac is None:
+            raise ValueError("the tactile expert needs the noisy tactile chunk and its flow time")
+        t_act, t_tac = self.time(torch.cat([tau_act, tau_tac])).chunk(2)  # [B, W_e] each
+        tokens = [self.action_in(x_act, t_act), self.tactile_in(x_tac, t_tac, tactile_available)]
+        return torch.stack(tokens, 0)  # [E, B, K, W_e]
+
+    def answer_mask(self, is_pad: torch.Tensor | None, batch: int, chunk: int,
+                    device: torch.device) -> torch.Tensor:
+        """Attendable answer keys ``[B, E K]`` from the chunk pad mask ``[B, K]``."""
+        if is_pad is None:
+            return torch.ones(batch, self.num_experts * chunk, dtype=torch.bool, device=device)
+        return (~is_pad).repeat(1, self.num_experts)
+
+    def anchors(self, x1_act: torch.Tensor, x1_tac: torch.Tensor | None,
+                tactile_available: torch.Tensor, is_pad: torch.Tensor | None) -> list[torch.Tensor]:
+        """Noise-free anchors: the clean chunks embedded at flow time 1, mean-pooled over the
+        unpadded steps; a list of ``[B, W_e]`` (action, then tactile)."""
+        b = x1_act.shape[0]
+        t1 = self.time(torch.ones(b, dtype=x1_act.dtype, device=x1_act.device))  # [B, W_e]
+        z = [self.action_in(x1_act, t1)]  # [B, K, W_e]
+        if self.tactile_expert:
+            z.append(self.tactile_in(x1_tac, t1, tactile_available))
+        if is_pad is None:
+            return [t.mean(1) for t in z]
+        w = (~is_pad).to(z[0].dtype)[..., None]  # [B, K, 1]
+        return [(t * w).sum(1) / w.sum(1).clamp_min(1.0) for t in z]
+
+    def decode(self, xa: torch.Tensor, answer_mask: torch.Tensor,
+               anchors: list[torch.Tensor] | None, directions: torch.Tensor | None):
+        """Final norm, MPG and the velocity heads.
+
+        Returns ``(v_act [B, K, 200], v_tac [B, K, hands, 351] | None, gate [B] | None)``.
+        """
+        h = self.norm(xa)  # [E, B, K, W_e]
+        gate = None
+        if self.mpg is not None:
+            if anchors is None:
+                raise ValueError("MPG is on: the experts need the action/tactile anchors")
+            e, b, k, w = h.shape
+            flat = h.permute(1, 0, 2, 3).reshape(b, e * k, w)  # [B, E K, W_e]
+            flat, gate = self.mpg(flat, anchors, answer_mask, directions)
+            h = flat.view(b, e, k, w).permute(1, 0, 2, 3)  # [E, B, K, W_e]
+        v_act = self.action_out(h[0])  # [B, K, 200]
+        v_tac = None
+        if self.tactile_expert:
+            b, k = h.shape[1:3]
+            v_tac = self.tactile_out(h[1]).view(b, k, self.num_hands, self.num_taxels)
+        return v_act, v_tac, gate

@@ -1,0 +1,239 @@
+"""Shared transformer layers: the query stream's block and the Mixture-of-Transformers expert block.
+
+Both are pre-norm (RMSNorm) blocks with fused QKV projections, SwiGLU MLPs and
+``scaled_dot_product_attention``. Each block splits its step into :meth:`qkv` and :meth:`finish`
+so that the same weights serve three schedules:
+
+- the query stream alone (:class:`TransformerBlock.forward`), returning its keys/values, which the
+  sampler caches once per chunk;
+- the answer stream over cached query keys/values (:class:`ExpertBlock.forward`);
+- one packed sequence ``[S_Q; S_A]`` under a block mask (:func:`packed_attention`), the way
+  Being-H0.5 runs every denoising step.
+
+Shapes: query tokens ``[B, N_q, W]``; answer tokens are expert-major ``[E, B, K, W_e]`` (``E``
+experts with ``K`` tokens each: action, then tactile), so each expert projection is one ``bmm``
+over all of its tokens. Keys/values are ``[B, H_kv, N, D]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = [
+    "ExpertLinear", "TransformerBlock", "ExpertBlock", "attention", "packed_attention", "packed_mask",
+]
+
+
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_mask: torch.Tensor | None):
+    """Attention of ``q [B, H, Nq, D]`` over ``k, v [B, H_kv, Nk, D]``; ``key_mask`` bool ``[B, Nk]``
+    or ``[B, Nq, Nk]`` (True = may attend; every row must keep at least one key). Grouped-query
+    attention when ``H_kv < H``.
+
+    ``scaled_dot_product_attention`` everywhere, except for training on a CPU: there the fused
+    kernel's backward runs several times slower than two batched matmuls (measured on this
+    project's AMX machines in bf16), so the explicit ``softmax(q k^T / sqrt(D)) v`` is used.
+    """
+    mask = None
+    if key_mask is not None:
+        mask = key_mask[:, None, None, :] if key_mask.ndim == 2 else key_mask[:, None]
+    if q.is_cpu and torch.is_grad_enabled():
+        b, h, nq, d = q.shape
+        if k.shape[1] != h:
+            k, v = k.repeat_interleave(h // k.shape[1], dim=1), v.repeat_interleave(h // k.shape[1], dim=1)
+        nk = k.shape[2]
+        qs = (q * d**-0.5).reshape(b * h, nq, d)  # scale the small operand, not the scores
+        kt = k.transpose(-1, -2).reshape(b * h, d, nk)
+        if mask is None:
+            scores = torch.bmm(qs, kt)  # [B H, Nq, Nk]
+        else:  # additive -inf bias fused into the matmul
+            bias = torch.zeros(mask.shape, dtype=qs.dtype, device=q.device).masked_fill(~mask, float("-inf"))
+            bias = bias.expand(b, h, bias.shape[2], nk).reshape(b * h, bias.shape[2], nk)
+            scores = torch.baddbmm(bias, qs, kt)
+        return (scores.softmax(dim=-1) @ v.reshape(b * h, nk, -1)).view(b, h, nq, -1)  # [B, H, Nq, D]
+    return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, enable_gqa=k.shape[1] != q.shape[1])
+
+
+class SwiGLU(nn.Module):
+    """``down(silu(gate(x)) * up(x))`` with gate and up fused; ``[*, W] -> [*, W]``."""
+
+    def __init__(self, width: int, hidden: int) -> None:
+        super().__init__()
+        self.gate_up = nn.Linear(width, 2 * hidden, bias=False)
+        self.down = nn.Linear(hidden, width, bias=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        gate, up = self.gate_up(x).chunk(2, dim=-1)
+        return self.down(F.silu(gate) * up)
+
+
+class TransformerBlock(nn.Module):
+    """A pre-norm transformer layer of the query stream (understanding expert).
+
+    Args:
+        width: ``W``. heads / kv_heads / head_dim: attention shape (``H``, ``H_kv``, ``D``).
+        mlp_hidden: SwiGLU hidden size.
+    """
+
+    def __init__(self, width: int, heads: int, kv_heads: int, head_dim: int, mlp_hidden: int):
+        super().__init__()
+        self.heads, self.kv_heads, self.head_dim = heads, kv_heads, head_dim
+        self.norm1 = nn.RMSNorm(width)
+        self.qkv_proj = nn.Linear(width, (heads + 2 * kv_heads) * head_dim, bias=False)
+        self.out_proj = nn.Linear(heads * head_dim, width, bias=False)
+        self.norm2 = nn.RMSNorm(width)
+        self.mlp = SwiGLU(width, mlp_hidden)
+
+    def qkv(self, x: torch.Tensor):
+        """``x [B, N, W]`` -> ``q [B, H, N, D]``, ``k, v [B, H_kv, N, D]``."""
+        b, n, _ = x.shape
+        qkv = self.qkv_proj(self.norm1(x))  # [B, N, (H + 2 H_kv) D]
+        q, k, v = qkv.split(
+            [self.heads * self.head_dim, self.kv_heads * self.head_dim, self.kv_heads * self.head_dim], -1
+        )
+        q = q.view(b, n, self.heads, self.head_dim).transpose(1, 2)  # [B, H, N, D]
+        k = k.view(b, n, self.kv_heads, self.head_dim).transpose(1, 2)  # [B, H_kv, N, D]
+        v = v.view(b, n, self.kv_heads, self.head_dim).transpose(1, 2)
+        return q, k, v
+
+    def finish(self, x: torch.Tensor, attn: torch.Tensor) -> torch.Tensor:
+        """Residual update from the attention output ``attn [B, H, N, D]``; returns ``[B, N, W]``."""
+        b, _, n, _ = attn.shape
+        x = x + self.out_proj(attn.transpose(1, 2).reshape(b, n, -1))  # [B, N, H D]
+        return x + self.mlp(self.norm2(x))
+
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor | None):
+        """``x [B, N, W]``, ``key_mask`` bool ``[B, N]`` -> (``[B, N, W]``, (k, v))."""
+        q, k, v = self.qkv(x)
+        return self.finish(x, attention(q, k, v, key_mask)), (k, v)
+
+
+class ExpertLinear(nn.Module):
+    """``E`` independent linear maps: ``[E, B, K, in] -> [E, B, K, out]`` in one ``bmm``."""
+
+    def __init__(self, num_experts: int, d_in: int, d_out: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_experts, d_in, d_out))
+        bound = 1.0 / math.sqrt(d_in)
+        nn.init.uniform_(self.weight, -bound, bound)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        e, b, k, d = x.shape
+        y = torch.bmm(x.reshape(e, b * k, d), self.weight)  # [E, B K, out]
+        return y.view(e, b, k, -1)
+
+
+class ExpertRMSNorm(nn.Module):
+    """RMSNorm with one gain per expert, on ``[E, B, K, W]``."""
+
+    def __init__(self, num_experts: int, width: int, eps: float = 1e-6) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(num_experts, 1, 1, width))
+        self.eps = eps
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.rms_norm(x, (x.shape[-1],), eps=self.eps) * self.weight
+
+
+class ExpertBlock(nn.Module):
+    """One Mixture-of-Transformers layer of the answer stream.
+
+    Each of the ``E`` experts (action, tactile) has its own QKV/output projections and SwiGLU
+    (its pre-norms are gain-free RMSNorms: a per-expert gain would be absorbed by the projection
+    that follows, and dropping it saves two ops per layer and denoising step); all answer tokens attend jointly to the query's keys/values of the same layer and to
+    the answer's own keys/values. The query never attends to the answer.
+
+    Args:
+        num_experts: ``E``. width: ``W_e``. heads / kv_heads / head_dim: must equal the query
+            stream's ``H_kv`` and ``D`` (the attention is shared); ``heads`` may differ.
+        mlp_hidden: SwiGLU hidden size.
+    """
+
+    def __init__(self, num_experts: int, width: int, heads: int, kv_heads: int, head_dim: int,
+                 mlp_hidden: int) -> None:
+        super().__init__()
+        self.heads, self.kv_heads, self.head_dim = heads, kv_heads, head_dim
+        e = num_experts
+        self.qkv_proj = ExpertLinear(e, width, (heads + 2 * kv_heads) * head_dim)
+        self.out_proj = ExpertLinear(e, heads * head_dim, width)
+        self.gate_up = ExpertLinear(e, width, 2 * mlp_hidden)
+        self.down = ExpertLinear(e, mlp_hidden, width)
+
+    def _heads(self, t: torch.Tensor, h: int) -> torch.Tensor:
+        e, b, k, _ = t.shape
+        t = t.view(e, b, k, h, self.head_dim).permute(1, 3, 0, 2, 4)  # [B, h, E, K, D]
+        return t.reshape(b, h, e * k, self.head_dim)  # [B, h, E K, D]
+
+    def qkv(self, x: torch.Tensor):
+        """``x [E, B, K, W_e]`` -> ``q [B, H, E K, D]``, ``k, v [B, H_kv, E K, D]``."""
+        qkv = self.qkv_proj(F.rms_norm(x, (x.shape[-1],), eps=1e-6))  # [E, B, K, (H + 2 H_kv) D]
+        hd = self.head_dim
+        q, k, v = qkv.split([self.heads * hd, self.kv_heads * hd, self.kv_heads * hd], -1)
+        return self._heads(q, self.heads), self._heads(k, self.kv_heads), self._heads(v, self.kv_heads)
+
+    def finish(self, x: torch.Tensor, attn: torch.Tensor) -> torch.Tensor:
+        """Residual update from ``attn [B, H, E K, D]``; returns ``[E, B, K, W_e]``."""
+        e, b, k, _ = x.shape
+        attn = attn.view(b, self.heads, e, k, self.head_dim).permute(2, 0, 3, 1, 4)  # [E, B, K, H, D]
+        x = x + self.out_proj(attn.reshape(e, b, k, self.heads * self.head_dim))
+        gate, up = self.gate_up(F.rms_norm(x, (x.shape[-1],), eps=1e-6)).chunk(2, dim=-1)
+        return x + self.down(F.silu(gate) * up)
+
+    def forward(self, x: torch.Tensor, ctx_k: torch.Tensor, ctx_v: torch.Tensor,
+                key_mask: torch.Tensor, *, write_at: int | None = None) -> torch.Tensor:
+        """Answer tokens ``x [E, B, K, W_e]`` over cached ``ctx_k, ctx_v [B, H_kv, N_q, D]``.
+
+        ``key_mask`` bool ``[B, N_q + E K]``: the keys that may be attended (query keys, then
+        answer keys; padding False), e.g. ``torch.cat([query_mask, answer_mask], 1)``, built once
+        per forward rather than per layer. ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers
+        ``[B, H_kv, N_q + E K, D]`` and the answer's keys/values are written into their tail in
+        place (inference only) instead of being concatenated.
+        """
+        q, k, v = self.qkv(x)
+        if write_at is None:
+            k = torch.cat([ctx_k, k], dim=2)  # [B, H_kv, N_q + E K, D]
+            v = torch.cat([ctx_v, v], dim=2)
+        else:
+            ctx_k[:, :, write_at:].copy_(k)
+            ctx_v[:, :, write_at:].copy_(v)
+            k, v = ctx_k, ctx_v
+        return self.finish(x, attention(q, k, v, key_mask))
+
+
+def packed_mask(query_mask: torch.Tensor, answer_mask: torch.Tensor) -> torch.Tensor:
+    """Block mask ``[B, N, N]`` of the packed sequence (``N = N_q + E K``) from the key masks
+    ``[B, N_q]`` and ``[B, E K]``: query rows see valid query keys only; answer rows see all
+    valid keys."""
+    nq = query_mask.shape[1]
+    keys = torch.cat([query_mask, answer_mask], dim=1)  # [B, N]
+    n = keys.shape[1]
+    is_query = torch.arange(n, device=keys.device) < nq  # [N]
+    block = ~(is_query[:, None] & ~is_query[None, :])  # [N, N]: query rows never see answer cols
+    return keys[:, None, :] & block[None]  # [B, N, N]
+
+
+def packed_attention(query_block: TransformerBlock, expert_block: ExpertBlock,
+                     xq: torch.Tensor, xa: torch.Tensor, mask: torch.Tensor):
+    """One layer over the packed sequence ``[S_Q; S_A]`` with a block mask (Being-H0.5's schedule).
+
+    Mathematically identical to :meth:`TransformerBlock.forward` followed by
+    :meth:`ExpertBlock.forward`; it recomputes the query and computes (then masks) the
+    query-to-answer block.
+
+    Args:
+        xq: ``[B, N_q, W]``; xa: ``[E, B, K, W_e]``; mask: ``[B, N, N]`` from :func:`packed_mask`.
+
+    Returns:
+        The updated ``(xq, xa)``.
+    """
+    qq, kq, vq = query_block.qkv(xq)
+    qa, ka, va = expert_block.qkv(xa)
+    nq = xq.shape[1]
+    q = torch.cat([qq, qa], dim=2)  # [B, H, N_q + E K, D]
+    k = torch.cat([kq, ka], dim=2)
+    v = torch.cat([vq, va], dim=2)
+    out = attention(q, k, v, mask)
+    return query_block.finish(xq, out[:, :, :nq]), expert_block.finish(xa, out[:, :, nq:])
