@@ -24,9 +24,13 @@ import sys
 import time
 from pathlib import Path
 
-import hydra
-import torch
-from omegaconf import DictConfig, OmegaConf
+# Spinning OpenMP threads fight each other on a shared 2-core CPU: let idle threads sleep. Must be
+# set before torch is imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import hydra  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _config_check import check_overrides  # noqa: E402
@@ -59,7 +63,8 @@ def _model_config(cfg: DictConfig):
     from ttp_rl.modules import get_config
 
     m = cfg.model
-    return get_config(m.preset, mpg=m.mpg, tactile_expert=m.tactile_expert,
+    sizes = {k: m[k] for k in ("width", "expert_width", "depth") if m[k] is not None}
+    return get_config(m.preset, **sizes, mpg=m.mpg, tactile_expert=m.tactile_expert,
                       num_denoise_steps=m.num_denoise_steps, max_text_len=m.max_text_len,
                       time_distribution=m.time_distribution,
                       understanding=m.understanding, vlm_path=m.vlm_path, chunk=cfg.data.chunk,
@@ -140,19 +145,34 @@ def run(cfg: DictConfig) -> dict:
                             lambda_tac=cfg.train.lambda_tac,
                             time_distribution=config.time_distribution)
     t = cfg.train
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    # fused AdamW: one kernel per step (3.6x faster than the loop version on this CPU)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay,
+                                  fused=True)
     scheduler = warmup_cosine(optimizer, total_steps=t.steps, warmup_ratio=t.warmup_ratio)
     hands = {side: make_hand_model(side, mano_dir=cfg.hand.mano_dir).to(info.device)
              for side in ("right", "left")}
     val_loader = make_dataloader(val_ds, batch_size=cfg.eval.batch_size, shuffle=False,
                                  num_workers=0)
 
+    rerun_log = None
+    if cfg.log.rerun and info.is_main:
+        from ttp_rl.viz import RerunLogger
+
+        rerun_log = RerunLogger(path=run_dir / "rerun" / "val.rrd", application_id="pretrain_bc")
+
     def evaluate(step: int) -> dict:
         torch.manual_seed(cfg.eval.seed)  # under fork_rng: the same noise at every evaluation
-        return evaluate_pretraining(policy=policy, batches=val_loader,
-                                    state_normalizer=norms["state"],
-                                    action_normalizer=norms["action"], hands=hands,
-                                    max_batches=cfg.eval.batches)
+        metrics = evaluate_pretraining(policy=policy, batches=val_loader,
+                                       state_normalizer=norms["state"],
+                                       action_normalizer=norms["action"], hands=hands,
+                                       max_batches=cfg.eval.batches)
+        if rerun_log is not None:  # the first validation batch's predictions, on the hands
+            from ttp_rl.viz import log_predictions
+
+            batch = next(iter(val_loader)).to(info.device)
+            log_predictions(rerun_log, policy(batch.clone(False)), step=step,
+                            state_normalizer=norms["state"], action_normalizer=norms["action"])
+        return metrics
 
     def batches(start: int):
         order = ResumableBatchOrder(num_samples=len(train_ds), batch_size=t.batch_size,
@@ -194,6 +214,8 @@ def run(cfg: DictConfig) -> dict:
         raise SystemExit(f"training stopped: {e}") from None
     finally:
         shutdown_distributed()
+        if rerun_log is not None:
+            rerun_log.close()
     if not info.is_main:
         return {}
     evals = {e["step"]: e for e in result.evals}

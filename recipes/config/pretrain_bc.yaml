@@ -9,6 +9,9 @@ threads: null          # torch intra-op threads (null: torch's default)
 
 model:
   preset: tiny         # tiny | small | paper (ttp_rl.modules.TTPConfig presets)
+  width: null          # override the preset's understanding width (null: the preset's)
+  expert_width: null   # override the experts' width
+  depth: null          # override the number of layers
   mpg: true            # false: the paper's "w/o MPG" ablation
   tactile_expert: true # false: the paper's "w/o tac-pred" ablation
   num_denoise_steps: 10
@@ -44,7 +47,8 @@ train:
   log_every: 10
   eval_every: 200
   checkpoint_every: 200
-  find_unused_parameters: false
+  find_unused_parameters: true  # DDP: MPG's anchor projections get no gradient (stop-grad on g),
+                               # nor does the last query block's MLP (the answer reads only its K/V)
 
 eval:
   batches: 4
@@ -53,7 +57,7 @@ eval:
 
 log:
   backend: csv         # csv | tensorboard
-  rerun: false
+  rerun: false         # true: log validation predictions to <run_dir>/rerun/val.rrd (Rerun)
 
 hydra:
   run:

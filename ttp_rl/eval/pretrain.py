@@ -12,7 +12,9 @@ hand model. Per (sample, chunk step, active hand) on the valid steps (``action_i
 - ``mpjpe_hold``: the MPJPE of holding the current hand pose (the state ``s_t``) for the whole
   chunk, the "standing still" baseline the model must beat.
 - ``tactile_error``: mean absolute error, in the data's [0, 1] units, between the sampled tactile
-  chunk and the true future readings, over valid steps and hands with a sensor;
+  chunk and the true future readings, over valid steps and hands with a sensor. The sample is an
+  unconstrained flow output; it is projected onto the readings' range [0, 1] before scoring (the
+  raw sample stays in the policy's output tensordict);
   ``tactile_error_last_reading``: the same for repeating the last observed reading ``o_t``.
   (``tactile_error`` is absent when the policy has no tactile expert: the "w/o tac-pred" ablation.)
 
@@ -142,7 +144,8 @@ def evaluate_pretraining(
         avail = batch.get(keys.TACTILE_AVAILABLE_KEY)  # [B, hands]
         tv = (valid[:, :, None] & avail[:, None, :])  # [B, K, hands]
         if keys.TACTILE_SAMPLE_KEY in out.keys(include_nested=True):  # absent w/o tac-pred
-            tac_pred = out.get(keys.TACTILE_SAMPLE_KEY).float()  # [B, K, hands, 351]
+            # readings live in [0, 1]: the prediction is projected onto that range to be scored
+            tac_pred = out.get(keys.TACTILE_SAMPLE_KEY).float().clamp(0.0, 1.0)  # [B, K, h, 351]
             add("tactile_error", (tac_pred - tac_true).abs().mean(-1), tv)
         add("tactile_error_last_reading", (last - tac_true).abs().mean(-1), tv)
     if not sums:

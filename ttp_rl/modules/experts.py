@@ -46,10 +46,14 @@ class TTPExperts(nn.Module):
         self.time = TimeEmbedding(width=width)  # shared by both experts, one call per forward
         self.action_in = ActionChunkEncoder(width=width, chunk=chunk, action_dim=action_dim)
         self.action_out = nn.Linear(width, action_dim)
+        # velocity-head skips from the noisy input, scaled by a learned function of the flow time
+        # (zero-initialised): see :meth:`decode`
+        self.action_skip = _zero_linear(width, 1)
         if tactile_expert:
             self.tactile_in = TactileChunkEncoder(width=width, chunk=chunk, num_hands=num_hands,
                                                   num_taxels=num_taxels)
             self.tactile_out = nn.Linear(width, num_hands * num_taxels)
+            self.tactile_skip = _zero_linear(width, 1)
         self.blocks = nn.ModuleList(
             ExpertBlock(self.num_experts, width, heads, kv_heads, head_dim, mlp_hidden)
             for _ in range(depth)
@@ -94,8 +98,18 @@ class TTPExperts(nn.Module):
         return [(t * w).sum(1) / w.sum(1).clamp_min(1.0) for t in z]
 
     def decode(self, xa: torch.Tensor, answer_mask: torch.Tensor,
-               anchors: list[torch.Tensor] | None, directions: torch.Tensor | None):
+               anchors: list[torch.Tensor] | None, directions: torch.Tensor | None, *,
+               x_act: torch.Tensor, tau_act: torch.Tensor, x_tac: torch.Tensor | None = None,
+               tau_tac: torch.Tensor | None = None):
         """Final norm, MPG and the velocity heads.
+
+        Each head is ``v = W h + a(tau) * x_tau``: a linear read-out of the expert's token plus a
+        skip from the noisy input ``x_tau`` itself, scaled per sample by a learned scalar function
+        of the flow time (``a = Linear(time_embedding(tau))``, zero at initialisation). The ideal
+        field ``v* = (E[x1 | x_tau] - x_tau) / (1 - tau)`` has a part that is the identity on
+        ``x_tau``; without the skip a narrow expert (tiny: 192 wide) would have to carry all
+        ``hands x 351`` noisy taxels (and the 200 action dims) of a step through one token to
+        reproduce it. The paper does not specify the heads; this is ttp_rl's choice.
 
         Returns ``(v_act [B, K, 200], v_tac [B, K, hands, 351] | None, gate [B] | None)``.
         """
@@ -108,9 +122,21 @@ class TTPExperts(nn.Module):
             flat = h.permute(1, 0, 2, 3).reshape(b, e * k, w)  # [B, E K, W_e]
             flat, gate = self.mpg(flat, anchors, answer_mask, directions)
             h = flat.view(b, e, k, w).permute(1, 0, 2, 3)  # [E, B, K, W_e]
-        v_act = self.action_out(h[0])  # [B, K, 200]
+        taus = tau_act if not self.tactile_expert else torch.cat([tau_act, tau_tac])
+        skips = self.time(taus).chunk(self.num_experts)  # [B, W_e] each
+        a_act = self.action_skip(skips[0]).to(h.dtype)  # [B, 1]
+        v_act = self.action_out(h[0]) + a_act[:, :, None] * x_act  # [B, K, 200]
         v_tac = None
         if self.tactile_expert:
             b, k = h.shape[1:3]
+            a_tac = self.tactile_skip(skips[1]).to(h.dtype)[:, :, None, None]  # [B, 1, 1, 1]
             v_tac = self.tactile_out(h[1]).view(b, k, self.num_hands, self.num_taxels)
+            v_tac = v_tac + a_tac * x_tac  # [B, K, hands, 351]
         return v_act, v_tac, gate
+
+
+def _zero_linear(fan_in: int, fan_out: int) -> nn.Linear:
+    layer = nn.Linear(fan_in, fan_out)
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer

@@ -140,7 +140,8 @@ class TTPModel(nn.Module):
         for block, (k, v) in zip(ex.blocks, ctx.kv, strict=True):
             xa = block(xa, k, v, key_mask, write_at=write_at)
         anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, tactile_available, is_pad)
-        return ex.decode(xa, amask, anchors, directions)
+        return ex.decode(xa, amask, anchors, directions, x_act=x_act, tau_act=tau_act, x_tac=x_tac,
+                         tau_tac=tau_tac)
 
     def velocity_packed(self, obs: Observation, x_act: torch.Tensor, tau_act: torch.Tensor,
                         x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None, *,
@@ -164,7 +165,8 @@ class TTPModel(nn.Module):
         for qblock, eblock in zip(self.understanding.blocks, ex.blocks, strict=True):
             xq, xa = packed_attention(qblock, eblock, xq, xa, mask)
         anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, obs.tactile_available, is_pad)
-        return ex.decode(xa, amask, anchors, directions)
+        return ex.decode(xa, amask, anchors, directions, x_act=x_act, tau_act=tau_act, x_tac=x_tac,
+                         tau_tac=tau_tac)
 
     def forward(self, obs: Observation, x_act: torch.Tensor, tau_act: torch.Tensor,
                 x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None, **kwargs):

@@ -1,0 +1,163 @@
+"""recipes/pretrain_bc.py end to end: metrics and checkpoints, exact resume after a kill, torchrun,
+ablation switches, bad input. Tiny sizes, a few steps, a small generated dataset."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from safetensors.torch import load_file
+
+ROOT = Path(__file__).resolve().parents[2]
+RECIPE = ROOT / "recipes" / "pretrain_bc.py"
+SMALL = ["model.width=96", "model.expert_width=96", "model.depth=2", "train.batch_size=4",
+         "eval.batches=1", "eval.batch_size=4", "train.log_every=1", "data.chunk=8",
+         "data.history=2", "data.stride=2"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    from ttp_rl.data.synthetic import generate_dataset
+
+    out = tmp_path_factory.mktemp("data") / "syn"
+    generate_dataset(out, episodes=5, seed=3, workers=1)
+    return out
+
+
+def _env():
+    env = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE", MUJOCO_GL="egl")
+    env["PYTHONPATH"] = str(ROOT)
+    return env
+
+
+def _run(args, *, check=True, timeout=600):
+    proc = subprocess.run([sys.executable, str(RECIPE), *args], cwd=ROOT, env=_env(),
+                          capture_output=True, text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
+    return proc
+
+
+def _weights(run_dir: Path, step: int) -> dict[str, torch.Tensor]:
+    return load_file(str(run_dir / "checkpoints" / f"step_{step:08d}" / "model.safetensors"))
+
+
+def test_short_run_writes_metrics_and_checkpoint(dataset, tmp_path):
+    run_dir = tmp_path / "run"
+    _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=3", "train.eval_every=0",
+          "train.checkpoint_every=0", *SMALL])
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    for split in ("initial", "final"):
+        for k in ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_error",
+                  "tactile_error_last_reading"):
+            assert isinstance(metrics[split][k], float) and metrics[split][k] >= 0.0, (split, k)
+    assert metrics["steps"] == 3 and metrics["wall_s"] > 0
+    assert (run_dir / "checkpoints" / "step_00000003" / "model.safetensors").exists()
+    assert (run_dir / "logs").exists()
+
+
+def test_resume_after_kill_reproduces_uninterrupted_parameters(dataset, tmp_path):
+    common = [f"data.path={dataset}", "train.steps=6", "train.checkpoint_every=2",
+              "train.eval_every=0", *SMALL]
+    full = tmp_path / "full"
+    _run([*common, f"run_dir={full}"])
+
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, str(RECIPE), *common, f"run_dir={cut}"], cwd=ROOT,
+                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 500
+    while not (cut / "checkpoints" / "step_00000002").exists():
+        assert proc.poll() is None, "the run ended before its first checkpoint"
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)  # no clean-up, as a crash or an OOM kill
+    proc.wait()
+    assert not (cut / "metrics.json").exists()
+    _run([*common, f"run_dir={cut}", "resume=true"])
+    a, b = _weights(full, 6), _weights(cut, 6)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert json.loads((cut / "metrics.json").read_text())["resumed_from"] in (2, 4)
+
+
+def test_resume_with_another_model_config_is_refused(dataset, tmp_path):
+    run_dir = tmp_path / "run"
+    _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=1", *SMALL])
+    proc = _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=2", "resume=true",
+                 "model.mpg=false", *SMALL], check=False)
+    assert proc.returncode != 0
+    assert "another model config" in proc.stderr and "mpg" in proc.stderr
+
+
+def test_torchrun_two_processes(dataset, tmp_path):
+    run_dir = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           str(RECIPE), f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=2", *SMALL]
+    proc = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-5000:]
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["steps"] == 2
+
+
+@pytest.mark.parametrize("argv", [["model.mgp=false"], ["train.step=3"]])
+def test_wrong_config_key_suggests_the_right_one(argv):
+    proc = _run(argv, check=False, timeout=120)
+    assert proc.returncode != 0
+    assert "did you mean" in proc.stderr
+
+
+def test_missing_dataset_path(tmp_path):
+    proc = _run([f"data.path={tmp_path / 'nope'}", f"run_dir={tmp_path / 'r'}"], check=False)
+    assert proc.returncode != 0 and "no such directory" in proc.stderr
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base=None):
+        return compose(config_name="pretrain_bc", overrides=overrides)
+
+
+def _recipe():
+    sys.path.insert(0, str(ROOT / "recipes"))
+    import pretrain_bc
+
+    return pretrain_bc
+
+
+def test_ablation_switches_change_the_model(dataset):
+    from ttp_rl.data.samples import TactileChunkDataset
+    from ttp_rl.modules import make_ttp_policy
+
+    recipe = _recipe()
+    base = recipe._model_config(_compose(["model.width=96", "model.expert_width=96", "model.depth=1"]))
+    no_mpg = recipe._model_config(_compose(["model.mpg=false", "model.width=96",
+                                            "model.expert_width=96", "model.depth=1"]))
+    no_tac = recipe._model_config(_compose(["model.tactile_expert=false", "model.width=96",
+                                            "model.expert_width=96", "model.depth=1"]))
+    assert base.mpg and base.tactile_expert and not no_mpg.mpg and not no_tac.tactile_expert
+
+    def names(cfg):
+        return {n for n, _ in make_ttp_policy(cfg).named_parameters()}
+
+    def count(cfg):
+        return sum(p.numel() for p in make_ttp_policy(cfg).parameters())
+
+    full = names(base)
+    assert any(".mpg." in n for n in full) and not any(".mpg." in n for n in names(no_mpg))
+    # the tactile expert's MoT weights are stacked with the action expert's on a leading axis:
+    # switching it off removes its in/out layers and halves the stacked expert weights
+    assert any("tactile_in" in n for n in full) and not any("tactile_in" in n for n in names(no_tac))
+    assert count(no_tac) < count(base) - count(no_tac) // 10
+
+    def episodes(fraction):
+        ds = TactileChunkDataset(dataset, chunk=8, history=2, stride=2, split="train",
+                                 val_fraction=0.2, fraction=fraction)
+        return set(ds.episodes)
+
+    assert len(episodes(0.25)) < len(episodes(1.0)) and episodes(0.25) <= episodes(1.0)
