@@ -5,21 +5,35 @@ PlugCharger-v1 through its gymnasium API, in one process with the same sim setti
     python benchmarks/bench_env.py --quick    # short runs
 
 Both envs: one env, CPU physics (physx_cpu), 100 Hz sim / 20 Hz control, the same robot
-(panda_wristcam) and controller (pd_joint_delta_pos), uniform random arm actions with the gripper closed, auto-reset. Runs
-alternate between the two envs (``--repeats`` times) and the best run of each is kept, which damps
-the noise of a shared machine. Besides the throughputs it reports, per TactilePlugIn step, the
-time in the tactile sensor (contact read-out + gel model + projection to 351 taxels) and in the
-wrapper (TorchRL and ManiSkillTactileEnv: everything outside ManiSkill's own step and the sensor).
+(panda_wristcam) and controller (pd_joint_delta_pos), 200-step episodes (PlugCharger-v1's
+registered length; TactilePlugIn-v1 registers 150), the same uniform random arm action stream with
+the gripper closed, auto-reset. What each figure includes:
+
+- PlugCharger-v1: ``env.step`` (controller, physics, its evaluation, dense reward, the flattened
+  state observation) and its resets (every 200 steps);
+- TactilePlugIn-v1: ``step_and_maybe_reset`` (TorchRL's step, ``step_mdp`` and reset check,
+  ManiSkillTactileEnv's observation/info/fault handling, the task's evaluation, the tactile
+  sensor) and its resets (every 200 steps, or when the plug is dropped: the task's ``fail``).
+
+Runs alternate between the two envs (``--repeats`` times); each pair of neighbouring runs gives a
+ratio, and the medians over the repeats are reported, which damps the noise of a shared machine.
+Throughputs are wall clock; the ``cpu_*`` figures use the thread's CPU time, which other processes
+on a busy machine disturb less. Per TactilePlugIn step it also reports the time in the tactile
+sensor (contact read-out + gel model + projection to 351 taxels), in the wrapper (TorchRL and
+ManiSkillTactileEnv: everything outside ManiSkill's own step / evaluation / reset and the sensor)
+and in ManiSkill's resets, plus the resets per 1000 steps of both envs.
 
 The LAST line printed is one JSON object:
 ``{"plugcharger_steps_per_s", "tactile_plugin_steps_per_s", "ratio", "sensor_us_per_step",
-"wrapper_us_per_step", "camera": {the same for obs_mode="rgb"}}``.
+"wrapper_us_per_step", "reset_us_per_step", "cpu_ratio", "plugcharger_resets_per_1k",
+"tactile_plugin_resets_per_1k", "repeats", "camera": {the same for obs_mode="rgb"}}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 
 import torch
@@ -31,44 +45,67 @@ COMMON = dict(
     control_mode="pd_joint_delta_pos",
     robot_uids="panda_wristcam",
 )
+EPISODE_STEPS = 200  # PlugCharger-v1's registered max_episode_steps
 
 
-class _Timer:
-    """Wraps ``obj.name`` and accumulates the seconds spent in it."""
+class _Group:
+    """Seconds spent in a set of wrapped methods, outermost calls only (nested calls of the
+    group, e.g. ``get_obs`` inside ``reset``, are not counted twice)."""
 
-    def __init__(self, obj, name: str) -> None:
-        self.total, self.obj, self.name = 0.0, obj, name
-        self.inner = getattr(obj, name)
+    def __init__(self, targets) -> None:
+        self.total, self.depth, self._undo = 0.0, 0, []
+        for obj, name in targets:
+            self._wrap(obj, name)
+
+    def _wrap(self, obj, name: str) -> None:
+        inner = getattr(obj, name)
 
         def timed(*args, **kwargs):
+            self.depth += 1
             t = time.perf_counter()
             try:
-                return self.inner(*args, **kwargs)
+                return inner(*args, **kwargs)
             finally:
-                self.total += time.perf_counter() - t
+                self.depth -= 1
+                if self.depth == 0:
+                    self.total += time.perf_counter() - t
 
         setattr(obj, name, timed)
+        self._undo.append((obj, name, inner))
+
+    def restore(self) -> None:
+        for obj, name, inner in reversed(self._undo):
+            setattr(obj, name, inner)
 
 
 def _grip_closed(action: torch.Tensor) -> torch.Tensor:
     """Random arm motion with the gripper commanded closed (the plug stays in TactilePlugIn's
-    hand, so neither env spends the run resetting)."""
+    hand most of the time, so neither env spends the run resetting)."""
     action = action.clone()
     action[-1] = -1.0
     return action
 
 
-def bench_plugcharger(env, steps: int, seed: int) -> float:
-    env.reset(seed=seed)
-    space = env.action_space
+def _actions(space, steps: int, seed: int) -> list[torch.Tensor]:
+    """The action stream of a run: the same for both envs (same space, same seed)."""
     space.seed(seed)
-    actions = [_grip_closed(torch.as_tensor(space.sample())) for _ in range(steps)]
-    t = time.perf_counter()
+    return [
+        _grip_closed(torch.as_tensor(space.sample(), dtype=torch.float32)) for _ in range(steps)
+    ]
+
+
+def bench_plugcharger(env, steps: int, seed: int) -> dict:
+    env.reset(seed=seed)
+    actions = _actions(env.unwrapped.single_action_space, steps, seed)
+    resets = 0
+    t, c = time.perf_counter(), time.thread_time()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if bool(term.any() or trunc.any()):
             env.reset()
-    return steps / (time.perf_counter() - t)
+            resets += 1
+    cpu, wall = time.thread_time() - c, time.perf_counter() - t
+    return {"steps_per_s": steps / wall, "cpu_us": cpu / steps * 1e6, "resets": resets}
 
 
 def bench_tactile(env, steps: int, seed: int) -> dict:
@@ -76,30 +113,31 @@ def bench_tactile(env, steps: int, seed: int) -> dict:
 
     env.set_seed(seed)
     td = env.reset()
-    torch.manual_seed(seed)
-    actions = [_grip_closed(env.action_spec.rand()) for _ in range(steps)]
+    actions = _actions(env.ms_env.single_action_space, steps, seed)
     ms = env.ms_env
-    timers = {
-        # ManiSkill's own work: stepping, the task's evaluation, rendering (rgb mode only)
-        "core": [_Timer(ms, "_step_action"), _Timer(ms, "get_info"), _Timer(ms, "get_obs")],
-        "capture": [_Timer(ms.tactile, "capture")],  # runs inside _step_action
-        "projector": [_Timer(env.projector, "forward")],
-    }
-    t = time.perf_counter()
+    # ManiSkill's own work: stepping, the task's evaluation, resets, rendering (rgb mode only)
+    core = _Group([(ms, "_step_action"), (ms, "get_info"), (ms, "get_obs"), (ms, "reset")])
+    reset = _Group([(ms, "reset")])
+    capture = _Group([(ms.tactile, "capture")])  # runs inside _step_action
+    projector = _Group([(env.projector, "forward")])
+    resets = 0
+    t, c = time.perf_counter(), time.thread_time()
     for a in actions:
         td.set(keys.ACTION_KEY, a)
-        _, td = env.step_and_maybe_reset(td)
-    total = time.perf_counter() - t
-    capture = timers["capture"][0].total
-    core = sum(x.total for x in timers["core"]) - capture  # ManiSkill's step without the sensor
-    sensor = capture + timers["projector"][0].total
-    for group in timers.values():
-        for x in group:
-            setattr(x.obj, x.name, x.inner)
+        out, td = env.step_and_maybe_reset(td)
+        resets += bool(out.get(("next", "done")))
+    cpu, total = time.thread_time() - c, time.perf_counter() - t
+    for group in (projector, capture, reset, core):  # the reverse of their wrapping
+        group.restore()
+    sensor = capture.total + projector.total
+    ms_core = core.total - capture.total  # ManiSkill's step without the sensor
     return {
         "steps_per_s": steps / total,
+        "cpu_us": cpu / steps * 1e6,
+        "resets": resets,
         "sensor_us_per_step": sensor / steps * 1e6,
-        "wrapper_us_per_step": (total - core - sensor) / steps * 1e6,
+        "wrapper_us_per_step": (total - ms_core - sensor) / steps * 1e6,
+        "reset_us_per_step": reset.total / steps * 1e6,
     }
 
 
@@ -110,30 +148,48 @@ def run(obs_mode: str, steps: int, repeats: int, seed: int) -> dict:
     from ttp_rl.envs.tasks import task_module
 
     task_module("PlugCharger-v1")
-    ref = gym.make("PlugCharger-v1", obs_mode=obs_mode, **COMMON)
+    ref = gym.make("PlugCharger-v1", obs_mode=obs_mode, max_episode_steps=EPISODE_STEPS, **COMMON)
     ours = ManiSkillTactileEnv(
         "TactilePlugIn-v1",
         obs_mode=obs_mode,
         control_mode=COMMON["control_mode"],
+        max_episode_steps=EPISODE_STEPS,
         env_kwargs={"robot_uids": COMMON["robot_uids"]},
     )
     # warm-up (first steps allocate)
     bench_plugcharger(ref, min(steps, 20), seed)
     bench_tactile(ours, min(steps, 20), seed)
-    best_ref, best_ours = 0.0, None
+    refs, tacs = [], []
     for r in range(repeats):
-        best_ref = max(best_ref, bench_plugcharger(ref, steps, seed + r))
-        res = bench_tactile(ours, steps, seed + r)
-        if best_ours is None or res["steps_per_s"] > best_ours["steps_per_s"]:
-            best_ours = res
+        refs.append(bench_plugcharger(ref, steps, seed + r))
+        tacs.append(bench_tactile(ours, steps, seed + r))
     ref.close()
     ours.close()
+
+    def med(runs, key):
+        return statistics.median(x[key] for x in runs)
+
     return {
-        "plugcharger_steps_per_s": round(best_ref, 1),
-        "tactile_plugin_steps_per_s": round(best_ours["steps_per_s"], 1),
-        "ratio": round(best_ours["steps_per_s"] / best_ref, 3),
-        "sensor_us_per_step": round(best_ours["sensor_us_per_step"], 1),
-        "wrapper_us_per_step": round(best_ours["wrapper_us_per_step"], 1),
+        "plugcharger_steps_per_s": round(med(refs, "steps_per_s"), 1),
+        "tactile_plugin_steps_per_s": round(med(tacs, "steps_per_s"), 1),
+        "ratio": round(
+            statistics.median(
+                t["steps_per_s"] / r["steps_per_s"] for r, t in zip(refs, tacs, strict=True)
+            ),
+            3,
+        ),
+        "sensor_us_per_step": round(med(tacs, "sensor_us_per_step"), 1),
+        "wrapper_us_per_step": round(med(tacs, "wrapper_us_per_step"), 1),
+        "reset_us_per_step": round(med(tacs, "reset_us_per_step"), 1),
+        "plugcharger_cpu_us_per_step": round(med(refs, "cpu_us"), 1),
+        "tactile_plugin_cpu_us_per_step": round(med(tacs, "cpu_us"), 1),
+        "cpu_ratio": round(
+            statistics.median(r["cpu_us"] / t["cpu_us"] for r, t in zip(refs, tacs, strict=True)),
+            3,
+        ),
+        "plugcharger_resets_per_1k": round(med(refs, "resets") * 1000 / steps, 1),
+        "tactile_plugin_resets_per_1k": round(med(tacs, "resets") * 1000 / steps, 1),
+        "repeats": repeats,
     }
 
 
@@ -148,7 +204,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     steps = args.steps or (300 if args.quick else 2000)
     cam_steps = args.camera_steps or (15 if args.quick else 100)
-    repeats = args.repeats or (2 if args.quick else 3)
+    repeats = args.repeats or (3 if args.quick else 5)
     torch.set_num_threads(1)
     result = run("state", steps, repeats, args.seed)
     print("state:", result, flush=True)

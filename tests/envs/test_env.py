@@ -154,3 +154,48 @@ def test_parallel_env_vectorises():
         assert td["next", keys.TACTILE_KEY].shape == (2, 3, keys.NUM_HANDS, keys.NUM_TAXELS)
     finally:
         penv.close()
+
+
+def _leaves(td) -> dict:
+    from tensordict import TensorDictBase
+
+    return {
+        k: td.get(k)
+        for k in td.keys(True, True, is_leaf=lambda cls: not issubclass(cls, TensorDictBase))
+    }
+
+
+def test_step_mdp_matches_torchrl_generic_one(env):
+    from tensordict import TensorDict
+
+    fast = env._step_mdp
+    assert fast is env._step_mdp  # cached, as TorchRL caches its own
+    env.set_seed(2)
+    td = env.reset()
+    td.set("policy_extra", torch.ones(3))  # entries of the policy's are carried over
+    td.set(("collector", "traj_ids"), torch.tensor(4))
+    for _ in range(3):
+        stepped = env.step(td.set(keys.ACTION_KEY, env.action_spec.rand()))
+        out, ref = fast(stepped), fast.generic(stepped)
+        got, want = _leaves(out), _leaves(ref)
+        assert got.keys() == want.keys()
+        for k, v in got.items():
+            if isinstance(v, torch.Tensor):
+                assert v is want[k], k  # the same tensors, as TorchRL's own
+            else:
+                assert v == want[k], k
+        # new containers: writing into the next root does not touch the stored step
+        assert out["observation"] is not stepped["next", "observation"]
+        assert out["info"] is not stepped["next", "info"]
+        assert out["collector"] is not stepped["collector"]
+        assert isinstance(out, TensorDict) and out.batch_size == env.batch_size
+        td = out
+
+
+def test_step_mdp_falls_back_on_a_foreign_layout(env):
+    td = env.reset()
+    td.set(("observation", "extra"), torch.zeros(2))  # not in the specs: must be kept
+    stepped = env.step(td.set(keys.ACTION_KEY, env.action_spec.rand()))
+    out = env._step_mdp(stepped)
+    assert torch.equal(out["observation", "extra"], torch.zeros(2))
+    assert torch.equal(out[keys.STATE_KEY], stepped["next", keys.STATE_KEY])

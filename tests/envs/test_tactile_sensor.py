@@ -75,3 +75,18 @@ def test_reading_lands_on_thumb_and_index_pads(env):
     # both pads squeeze the plug equally: the two fingers read alike
     native = td[keys.TACTILE_NATIVE_KEY]
     assert torch.allclose(native[0].sum(), native[1].sum(), rtol=0.05)
+
+
+def test_held_grasp_reuses_the_patch_weights(env):
+    """A still grasp: the pad/box weights are computed once and reused (the sensor keeps the
+    contact shapes alive, so their ids are stable) and the reading stays the same."""
+    env.set_seed(0)
+    td = _hold(env, env.reset(), 0.0, 8)
+    sensor = env.base_env.ms_env.tactile
+    cache = dict(sensor._weight_cache)
+    assert cache  # both pads touch the plug's base
+    before = td[keys.TACTILE_NATIVE_KEY].clone()
+    td = _hold(env, td, 0.0, 3)
+    assert sensor._weight_cache.keys() == cache.keys()  # no new entries per step
+    assert any(sensor._weight_cache[k][1] is w for k, (_, w) in cache.items())  # reused
+    assert torch.allclose(td[keys.TACTILE_NATIVE_KEY], before, rtol=0.05, atol=1e-6)

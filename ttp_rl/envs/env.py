@@ -32,7 +32,9 @@ so a collector resets and goes on.
 
 The step calls ManiSkill's ``_step_action`` / ``get_info`` directly rather than ``env.step``: the
 flattened ManiSkill observation is not needed (the unified state is built from the robot), which
-saves its cost.
+saves its cost. The outputs are built without per-entry checks (they are made with the specs'
+shapes), and ``step_mdp`` is specialised to this env's layout (:class:`OwnLayoutStepMDP`, same
+result as TorchRL's generic one, which it falls back to for any other layout).
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, NonTensor, Unb
 from torchrl.envs import EnvBase
 
 from ttp_rl import keys
+from ttp_rl.envs.step_mdp import OwnLayoutStepMDP
 
 __all__ = ["ManiSkillTactileEnv", "quat_to_axis_angle"]
 
@@ -186,8 +189,12 @@ class ManiSkillTactileEnv(EnvBase):
         if tactile_projector is None and self.sensor is not None:
             from ttp_rl.spaces.tactile_robot import make_tactile_projector
 
+            # the env checks the reading is finite and the field model keeps it in
+            # [0, saturation]: the projector's own (host-syncing) checks would repeat that
             tactile_projector = make_tactile_projector(
-                self.embodiment.tactile_sensor, pad_shape=tuple(self.sensor.config.grid)
+                self.embodiment.tactile_sensor,
+                pad_shape=tuple(self.sensor.config.grid),
+                validate=False,
             )
         self.projector = tactile_projector
         self._state_mask = self.embodiment.state_mask()
@@ -244,30 +251,40 @@ class ManiSkillTactileEnv(EnvBase):
         )
 
     # -- observation -------------------------------------------------------------------------------
+    def _bind_sim(self) -> None:
+        """Cache the SAPIEN objects read every step (after each reset: a reconfiguration
+        rebuilds them)."""
+        agent = self.ms_env.agent
+        self._robot_px = agent.robot._objs[0]  # the articulation (CPU physics, one env)
+        self._root_px = agent.robot.root._objs[0]
+        self._tcp_px = agent.tcp._objs[0]
+
+    def _native_vec(self) -> np.ndarray:
+        """float64 ``[native_dim]``: see :meth:`native_state`."""
+        qpos = self._robot_px.qpos  # [9] numpy
+        rel = self._root_px.entity_pose.inv() * self._tcp_px.entity_pose
+        grip = (qpos[7] + qpos[8]) / (2 * _FINGER_MAX)
+        return np.concatenate([qpos[:7], rel.p, _axis_angle_np(rel.q), [grip]])  # [14]
+
     def native_state(self) -> torch.Tensor:
         """The embodiment's native state ``[native_dim]``: arm joints, tcp pose in the robot
         root frame (position, axis-angle), gripper opening in [0, 1]."""
-        agent = self.ms_env.agent
-        qpos = agent.robot._objs[0].qpos  # [9] numpy (CPU physics, one env)
-        root = agent.robot.root._objs[0].entity_pose
-        rel = root.inv() * agent.tcp._objs[0].entity_pose
-        grip = (qpos[7] + qpos[8]) / (2 * _FINGER_MAX)
-        vec = np.concatenate([qpos[:7], rel.p, _axis_angle_np(rel.q), [grip]])
-        return torch.from_numpy(vec.astype(np.float32))  # [14]
+        return torch.from_numpy(self._native_vec().astype(np.float32))  # [14]
 
-    def _observe(self, info: dict) -> tuple[dict, bool]:
-        """The observation entries (a nested dict) and whether the simulator state is finite."""
-        native = self.native_state()
-        finite = bool(np.isfinite(native.numpy()).all())
-        state = self.embodiment.to_unified(native, validate=False) if finite else self._last_state
-        obs = {
-            _STATE: state,
-            _STATE_MASK: self._state_mask,
-            _AVAILABLE: self._available,
-        }
-        tactile = torch.zeros(keys.NUM_HANDS, keys.NUM_TAXELS)
-        if self.sensor is not None:
-            field = self.sensor.get_obs()["field"][0]  # [P, H, W]
+    def _observe(self, info: dict) -> tuple[TensorDictBase, bool]:
+        """The ``"observation"`` entries and whether the simulator state is finite."""
+        vec = self._native_vec()
+        finite = bool(np.isfinite(vec).all())
+        if finite:
+            native = torch.from_numpy(vec.astype(np.float32))  # [14]
+            state = self.embodiment.to_unified(native, validate=False)  # [200]
+        else:
+            state = self._last_state
+        obs = {_STATE: state, _STATE_MASK: self._state_mask, _AVAILABLE: self._available}
+        tactile = torch.zeros(keys.NUM_HANDS, keys.NUM_TAXELS)  # [hands, 351]
+        sensor = self.sensor
+        if sensor is not None:
+            field = sensor.get_obs()["field"][0]  # [P, H, W]
             if not bool(np.isfinite(field.numpy()).all()):
                 finite = False
                 field = self._last_field
@@ -288,29 +305,33 @@ class ManiSkillTactileEnv(EnvBase):
             ]
             finite = not floats or bool(np.isfinite(np.concatenate(floats)).all())
         self._last_state = state
-        return obs, finite
+        return TensorDict._new_unsafe(obs, batch_size=_EMPTY, device=self.device), finite
 
-    def _pack(self, obs: dict, info: dict, flags: dict, reward, done, terminated, truncated):
+    def _pack(self, obs, info: dict, flags: dict, reward, done, terminated, truncated):
+        """The step's / reset's output TensorDict.
+
+        Built with ``TensorDict._new_unsafe``: every entry is made here with the specs' shapes
+        and dtypes (see :meth:`_make_specs`), so the per-entry checks are skipped.
+        """
+        device = self.device
         info_out = {
-            name: value[0]
+            name: value[0]  # drop ManiSkill's env batch of 1
             for name, value in info.items()
             if name not in _INFO_SKIP and isinstance(value, torch.Tensor)
         }
         info_out.update(flags)
         source = {
             _OBS: obs,
-            keys.INSTRUCTION_KEY: self.instruction,
+            keys.INSTRUCTION_KEY: self._instruction_data,  # immutable, shared by every step
             keys.EMBODIMENT_KEY: self._embodiment_tensor,
-            keys.ENV_INFO_KEY: info_out,
+            keys.ENV_INFO_KEY: TensorDict._new_unsafe(info_out, batch_size=_EMPTY, device=device),
             "done": _FLAG1[done].clone(),
             "terminated": _FLAG1[terminated].clone(),
             "truncated": _FLAG1[truncated].clone(),
         }
         if reward is not None:
             source["reward"] = torch.tensor([reward])
-        source[keys.INSTRUCTION_KEY] = self._instruction_data
-        # the entries are built here with the specs' shapes and dtypes: skip the checks
-        return TensorDict._new_unsafe(source, batch_size=_EMPTY, device=self.device)
+        return TensorDict._new_unsafe(source, batch_size=_EMPTY, device=device)
 
     # -- EnvBase -----------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
@@ -323,6 +344,7 @@ class ManiSkillTactileEnv(EnvBase):
         # after a physics blow-up, rebuild the scene rather than trust PhysX's state
         options = {"reconfigure": True} if getattr(self, "_unstable", False) else None
         _, info = self.ms_env.reset(seed=seed, options=options)
+        self._bind_sim()
         self._unstable = False
         self._clip_count = 0
         self._nonfinite_run = 0
@@ -383,6 +405,18 @@ class ManiSkillTactileEnv(EnvBase):
         }
         done = terminated or truncated
         return self._pack(obs, info, flags, float(success), done, terminated, truncated)
+
+    @property
+    def _step_mdp(self):
+        """TorchRL's ``step_mdp`` for this env: :class:`OwnLayoutStepMDP` (cached as TorchRL
+        caches its own while the specs are locked)."""
+        if not self.is_spec_locked:
+            return OwnLayoutStepMDP(self)
+        cache = self.__dict__.setdefault("_cache", {})
+        fn = cache.get("_step_mdp")
+        if fn is None:
+            fn = cache["_step_mdp"] = OwnLayoutStepMDP(self)
+        return fn
 
     def _set_seed(self, seed: int | None) -> None:
         """The next episode uses ``seed``; later ones draw theirs from a generator seeded by it."""

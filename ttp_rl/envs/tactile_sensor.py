@@ -180,6 +180,9 @@ class ContactTactileSensor(BaseSensor):
         self._taxels = self._origins[:, None] + np.einsum(
             "kc,pcj->pkj", self._uv, self._frames[:, 1:]
         )  # [P, HW, 3] taxel centres in the link frames
+        self._taxels_t = np.ascontiguousarray(self._taxels.transpose(0, 2, 1))  # [P, 3, HW]
+        self._gravity = np.asarray(config.gravity, np.float64)  # [3]
+        self._inv_dt = 1.0 / float(scene.timestep)  # impulse (N s) -> force (N) per sim step
         self.generator = torch.Generator().manual_seed(config.seed)
         self.setup()
 
@@ -196,6 +199,7 @@ class ContactTactileSensor(BaseSensor):
         self._components = [link._objs[0] for link in self._links]
         self._pad_of: dict[int, list[int]] = {}  # id(collision shape) -> pads it carries
         self._keep = []  # the shape objects, so their ids stay valid
+        self._shapes: dict[int, tuple] = {}  # id(shape) -> (shape, half size, local pose)
         for i, (pad, comp) in enumerate(zip(self.config.pads, self._components, strict=True)):
             shapes = comp.get_collision_shapes()
             if pad.shape_index is not None:
@@ -217,69 +221,101 @@ class ContactTactileSensor(BaseSensor):
         self._field = torch.zeros(1, p, *self.config.grid)
         self._force = torch.zeros(1, p, 3)
         self._num_points = torch.zeros(1, p, dtype=torch.long)
-        self._prev_vel: dict[int, np.ndarray] = {}
+        self._prev_vel: dict[int, tuple[object, np.ndarray]] = {}  # id(body) -> (body, vel)
         self._weight_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self.contacts = []
 
     # -- reading -------------------------------------------------------------------------------
+    def _shape_info(self, shape) -> tuple[object, np.ndarray | None, object]:
+        """``(shape, half size [3] or None, local pose)`` of a collision shape, cached by id.
+
+        SAPIEN hands out a new Python wrapper (and id) for a shape each time it reports a contact
+        unless one is alive: the cache keeps it alive, so the ids (and the patch-weight cache
+        keyed by them) stay valid from one step to the next.
+        """
+        info = self._shapes.get(id(shape))
+        if info is None:
+            half = getattr(shape, "half_size", None)
+            half = None if half is None else np.asarray(half, np.float64)
+            info = self._shapes[id(shape)] = (shape, half, shape.local_pose)
+        return info
+
     def _pressure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Contact pressure maps ``[P, H*W]`` (Pa), net forces ``[P, 3]`` (pad frame, N) and
-        point counts ``[P]`` from the current contacts."""
+        point counts ``[P]`` from the current contacts.
+
+        One pass over the contacts sorts them into those on a pad (``touching``) and the rest;
+        the points of all touching contacts are then filtered and summed as arrays.
+        """
         cfg = self.config
-        p, hw = len(cfg.pads), self._taxels.shape[1]
+        p, hw = self._taxels.shape[:2]
         pressure = np.zeros((p, hw))
         net = np.zeros((p, 3))
         counts = np.zeros(p, np.int64)
-        pad_of = self._pad_of
-        frames = None
-        inv_dt = 1.0 / self.scene.timestep
         contacts = self.scene.px.get_contacts()
         self.contacts = contacts  # the last read contacts, for the task's own metrics
-        held: dict[int, tuple[object, list[tuple[int, float]]]] = {}
-        rest = []  # contacts not on a pad (for the held bodies' momentum balance)
+        pad_of = self._pad_of
+        touching, rest = [], []  # (contact, pads, side, points); contacts not on a pad
         for contact in contacts:
             s0, s1 = contact.shapes
-            hit = pad_of.get(id(s0))
-            side, sign = 0, inv_dt
+            hit, side = pad_of.get(id(s0)), 0
             if hit is None:
-                hit = pad_of.get(id(s1))
-                side, sign = 1, -inv_dt
+                hit, side = pad_of.get(id(s1)), 1
                 if hit is None:
                     rest.append(contact)
                     continue
-            pts = [
-                (pt.position, pt.impulse)
-                for pt in contact.points
-                if pt.separation <= cfg.max_separation
-            ]
-            if not pts:
-                continue
-            imp = np.asarray([q for _, q in pts], np.float64) * sign  # [n, 3] force on the pad
-            real = np.abs(imp).sum(-1) >= cfg.min_impulse * inv_dt
-            if not real.any():
-                continue  # speculative points only: no force
-            forces = imp[real]
-            force = forces.sum(0)
-            if frames is None:
-                frames = self._world_frames()
-            for i in hit:
-                f_pad = frames[i] @ force  # (n, u, v) components
-                net[i] += f_pad
-                press = -f_pad[0]  # > 0 when the object pushes into the pad
-                if press <= 0:
-                    continue
-                w = self._patch_weights(i, contact.shapes[1 - side], contact.bodies[1 - side])
+            points = contact.points
+            if points:
+                touching.append((contact, hit, side, points))
+        if not touching:
+            return pressure, net, counts
+        inv_dt = self._inv_dt
+        starts, n = [], 0  # [C] first point of each contact
+        for t in touching:
+            starts.append(n)
+            n += len(t[3])
+        sep = np.fromiter((pt.separation for t in touching for pt in t[3]), np.float64, n)  # [N]
+        imp = np.asarray([pt.impulse for t in touching for pt in t[3]], np.float64)  # [N, 3]
+        for t, a in zip(touching, starts, strict=True):
+            if t[2]:  # the pad is the contact's second body: its impulse points the other way
+                imp[a : a + len(t[3])] *= -1.0
+        imp *= inv_dt  # [N, 3] force on the pad (N)
+        on = sep <= cfg.max_separation  # [N] not speculative
+        mag = np.abs(imp)  # [N, 3]
+        real = on & (mag[:, 0] + mag[:, 1] + mag[:, 2] >= cfg.min_impulse * inv_dt)  # [N] loaded
+        if not real.any():
+            return pressure, net, counts  # speculative points only: no force
+        force = np.add.reduceat(imp * real[:, None], starts)  # [C, 3] per contact
+        n_real = np.add.reduceat(real.astype(np.int64), starts)  # [C]
+        frames = self._world_frames()  # [P, 3, 3]
+        pair_c = [c for c, t in enumerate(touching) for _ in t[1]]  # [K] contact of each pair
+        pair_i = [i for t in touching for i in t[1]]  # [K] pad of each pair
+        f_pad = (frames[pair_i] @ force[pair_c][:, :, None])[:, :, 0]  # [K, 3] (n, u, v)
+        np.add.at(net, pair_i, f_pad)  # in contact order
+        press = -f_pad[:, 0]  # [K] > 0 when the object pushes into the pad
+        active = [k for k in range(len(pair_i)) if n_real[pair_c[k]] and press[k] > 0]
+        if active:
+            held: dict[int, tuple[object, list[tuple[int, float]]]] = {}
+            others = [(touching[pair_c[k]], pair_i[k]) for k in active]
+            weights = self._patch_weights(
+                [i for _, i in others],
+                [t[0].shapes[1 - t[2]] for t, _ in others],
+                [t[0].bodies[1 - t[2]] for t, _ in others],
+            )
+            scale = self.model.cell_area
+            for (t, i), k, w in zip(others, active, weights, strict=True):
                 if w is None or not w.any():  # not a box, or no taxel within reach: points
-                    w = self._point_weights(i, frames[i], pts, real, forces)
+                    a, b = starts[pair_c[k]], starts[pair_c[k]] + len(t[3])
+                    w = self._point_weights(i, frames[i], t[3], real[a:b], imp[a:b])
                 total = w.sum()
                 if total <= 0:
                     continue
-                pressure[i] += w * (press / (total * self.model.cell_area))
-                counts[i] += int(real.sum())
-                body = contact.bodies[1 - side]
-                held.setdefault(id(body), (body, []))[1].append((i, press))
-        if held and cfg.shear_from_dynamics:
-            self._reconstruct_shear(rest, held, net, frames, inv_dt)
+                pressure[i] += w * (press[k] / (total * scale))
+                counts[i] += int(n_real[pair_c[k]])
+                body = t[0].bodies[1 - t[2]]
+                held.setdefault(id(body), (body, []))[1].append((i, float(press[k])))
+            if held and cfg.shear_from_dynamics:
+                self._reconstruct_shear(rest, held, net, frames, inv_dt)
         net[:, 0] *= -1.0  # normal component > 0 when pressing
         return pressure, net, counts
 
@@ -293,7 +329,7 @@ class ContactTactileSensor(BaseSensor):
         their normal forces.
         """
         cfg = self.config
-        g = np.asarray(cfg.gravity, np.float64)
+        g = self._gravity
         for key, (body, pads) in held.items():
             mass = getattr(body, "mass", None)
             if mass is None or getattr(body, "kinematic", False):
@@ -311,8 +347,8 @@ class ContactTactileSensor(BaseSensor):
                     if pt.separation <= cfg.max_separation:
                         other += np.asarray(pt.impulse, np.float64) * sign
             vel = np.asarray(body.linear_velocity, np.float64)
-            prev = self._prev_vel.get(key, vel)
-            self._prev_vel[key] = vel
+            prev = self._prev_vel.get(key, (body, vel))[1]
+            self._prev_vel[key] = (body, vel)  # the body is kept alive: its id stays its own
             acc = (vel - prev) / cfg.control_dt
             on_body = mass * acc - mass * g - other  # what the pads exert on the body
             total = sum(press for _, press in pads)
@@ -320,13 +356,14 @@ class ContactTactileSensor(BaseSensor):
                 f = -on_body * (press / total)  # on pad i, world frame
                 net[i, 1:] = frames[i][1:] @ f
 
-    def _point_weights(self, i, frame, pts, real, forces) -> np.ndarray:
-        """Normal force of each real point on its nearest taxel ``[H*W]`` (off-face points:
-        none)."""
+    def _point_weights(self, i, frame, points, real, forces) -> np.ndarray:
+        """Normal force of each real point of one contact on its nearest taxel ``[H*W]``
+        (off-face points: none). ``points``: the contact's ``n`` points; ``real [n]``: those
+        that carry force; ``forces [n, 3]``: their forces on the pad (N, world)."""
         w = np.zeros(self._taxels.shape[1])
-        pos = np.asarray([q for q, _ in pts], np.float64)[real]  # [n, 3]
-        local = (pos - self._centre_world[i]) @ frame.T  # [n, 3] (n, u, v)
-        press = np.maximum(-(forces @ frame[0]), 0.0)  # [n]
+        pos = np.asarray([pt.position for pt in points], np.float64)[real]  # [r, 3]
+        local = (pos - self._centre_world[i]) @ frame.T  # [r, 3] (n, u, v)
+        press = np.maximum(-(forces[real] @ frame[0]), 0.0)  # [r]
         on_face = np.abs(local[:, 0]) <= self.config.pads[i].thickness_tol
         for uv, f in zip(local[on_face, 1:], press[on_face], strict=True):
             w[np.argmin(((self._uv - uv) ** 2).sum(-1))] += f
@@ -335,37 +372,57 @@ class ContactTactileSensor(BaseSensor):
     def _world_frames(self) -> np.ndarray:
         """Pad frames ``[P, 3 (n, u, v), 3]`` in the world (caches the links' poses)."""
         self._link_poses = [comp.entity_pose for comp in self._components]
-        mats = np.stack([pose.to_transformation_matrix() for pose in self._link_poses]).astype(
-            np.float64
+        mats = np.array(
+            [pose.to_transformation_matrix() for pose in self._link_poses], np.float64
         )  # [P, 4, 4] link -> world
-        self._link_mats = mats
         rot = mats[:, :3, :3]
         self._centre_world = (rot @ self._origins[:, :, None])[:, :, 0] + mats[:, :3, 3]  # [P, 3]
         return self._frames @ rot.transpose(0, 2, 1)  # [P, 3 (n, u, v), 3] world axes
 
-    def _patch_weights(self, i: int, shape, body) -> np.ndarray | None:
-        """Per-taxel contact weights ``[H*W]`` of pad ``i`` against a box (None otherwise).
+    def _patch_weights(self, pads: list[int], shapes: list, bodies: list) -> list:
+        """Per-taxel contact weights ``[H*W]`` of pad ``pads[k]`` against box ``shapes[k]`` of
+        ``bodies[k]``, for each ``k`` (None where the shape is not a box).
 
         A taxel's weight grows linearly from 0 at ``patch_reach`` metres from the box surface to
         1 on it (more when penetrating), so a flat face pressed on the pad loads the whole
-        overlap and an edge loads a line, as a gel pad images them.
+        overlap and an edge loads a line, as a gel pad images them. Weights are reused while the
+        pad and the box move less than ``cache_tol`` relative to each other; the others are
+        computed for all pairs at once.
         """
-        half = getattr(shape, "half_size", None)
-        if half is None:
-            return None
-        box_pose = body.entity_pose * shape.local_pose
-        rel = (box_pose.inv() * self._link_poses[i]).to_transformation_matrix()  # link -> box
-        key = (i, id(shape))
-        cached = self._weight_cache.get(key)
-        if cached is not None and np.abs(cached[0] - rel).max() < self.config.cache_tol:
-            return cached[1]  # the pad and the box have not moved relative to each other
-        pts = self._taxels[i] @ rel[:3, :3].T.astype(np.float64) + rel[:3, 3]  # [HW, 3] box
-        q = np.abs(pts) - np.asarray(half, np.float64)
-        sdf = np.sqrt((np.maximum(q, 0.0) ** 2).sum(-1)) + np.minimum(q.max(-1), 0.0)  # [HW]
-        reach = self.config.patch_reach
-        weights = np.clip((reach - sdf) * (1.0 / reach), 0.0, None)
-        self._weight_cache[key] = (rel, weights)
-        return weights
+        out: list = [None] * len(pads)
+        todo = []  # (k, key, rel [4, 4], half [3])
+        tol = self.config.cache_tol
+        for k, (i, shape, body) in enumerate(zip(pads, shapes, bodies, strict=True)):
+            shape, half, local = self._shape_info(shape)
+            if half is None:
+                continue
+            box_pose = body.entity_pose * local
+            rel = (box_pose.inv() * self._link_poses[i]).to_transformation_matrix()  # link->box
+            key = (i, id(shape))
+            cached = self._weight_cache.get(key)
+            if cached is not None and np.abs(cached[0] - rel).max() < tol:
+                out[k] = cached[1]  # the pad and the box have not moved relative to each other
+            else:
+                todo.append((k, key, rel, half))
+        if todo:
+            # component-major [K, 3, HW] arrays: numpy reduces a size-3 last axis slowly
+            rel = np.array([t[2] for t in todo], np.float64)  # [K, 4, 4] link -> box
+            half = np.array([t[3] for t in todo])  # [K, 3]
+            q = rel[:, :3, :3] @ self._taxels_t[[t[1][0] for t in todo]]  # [K, 3, HW] box axes
+            q += rel[:, :3, 3:]  # [K, 3, HW] taxels in the box frame
+            np.abs(q, out=q)
+            q -= half[:, :, None]  # [K, 3, HW] per-axis excess over the half size
+            x, y, z = q[:, 0], q[:, 1], q[:, 2]  # [K, HW] each
+            inside = np.minimum(np.maximum(np.maximum(x, y), z), 0.0)  # [K, HW]
+            np.maximum(q, 0.0, out=q)
+            q *= q
+            sdf = np.sqrt(x + y + z) + inside  # [K, HW] signed distance to the box
+            reach = self.config.patch_reach
+            weights = np.maximum((reach - sdf) * (1.0 / reach), 0.0)  # [K, HW]
+            for (k, key, r, _), w in zip(todo, weights, strict=True):
+                self._weight_cache[key] = (r, w)
+                out[k] = w
+        return out
 
     def capture(self) -> None:
         """Read the current contacts into native readings (call once per control step)."""
