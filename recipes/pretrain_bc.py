@@ -71,18 +71,31 @@ def _model_config(cfg: DictConfig):
                       history=cfg.data.history)
 
 
-def _fit_normalizers(ds, mode: str):
+def _fit_normalizers(ds, mode: str, *, delta: bool, seed: int, max_samples: int = 4096):
+    """State statistics from every train frame; action statistics from the chunks (relative to
+    the state when ``delta``) of up to ``max_samples`` train samples, over their valid steps."""
     from ttp_rl import keys
     from ttp_rl.spaces import EMBODIMENTS, Normalizer
+    from ttp_rl.spaces.delta import delta_dims, to_delta
 
-    out = {}
-    for name, key, mask_key in (("state", keys.STATE_KEY, keys.STATE_MASK_KEY),
-                                ("action", keys.ACTION_KEY, keys.ACTION_MASK_KEY)):
-        x, emb = ds.frame_values(key)
-        mask, _ = ds.frame_values(mask_key)
-        out[name] = Normalizer.fit(x.double(), mask=mask, embodiment_ids=emb,
-                                   num_embodiments=len(EMBODIMENTS), mode=mode)
-    return out
+    x, emb = ds.frame_values(keys.STATE_KEY)
+    mask, _ = ds.frame_values(keys.STATE_MASK_KEY)
+    state = Normalizer.fit(x.double(), mask=mask, embodiment_ids=emb,
+                           num_embodiments=len(EMBODIMENTS), mode=mode)
+    g = torch.Generator().manual_seed(seed)
+    idx = torch.randperm(len(ds), generator=g)[:max_samples]
+    b = ds.__getitems__(idx)  # raw: the dataset's normaliser is not set yet
+    chunk = b.get(keys.ACTION_CHUNK_KEY)  # [N, K, 200]
+    if delta:
+        dims = delta_dims(b.get(keys.ACTION_MASK_KEY), b.get(keys.STATE_MASK_KEY))
+        chunk = to_delta(chunk, b.get(keys.STATE_KEY), dims)
+    valid = ~b.get(keys.ACTION_IS_PAD_KEY)  # [N, K]
+    k = chunk.shape[1]
+    amask = b.get(keys.ACTION_MASK_KEY)[:, None].expand(-1, k, -1)[valid]  # [M, 200]
+    ids = b.get(keys.EMBODIMENT_KEY)[:, None].expand(-1, k)[valid]  # [M]
+    action = Normalizer.fit(chunk[valid].double(), mask=amask, embodiment_ids=ids,
+                            num_embodiments=len(EMBODIMENTS), mode=mode)
+    return {"state": state, "action": action}
 
 
 def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
@@ -100,12 +113,12 @@ def run(cfg: DictConfig) -> dict:
     """Pre-train from a composed config; returns the metrics.json content."""
     t0 = time.perf_counter()
 
-    from ttp_rl import keys
     from ttp_rl.data.samples import TactileChunkDataset, collate_batch, make_dataloader
     from ttp_rl.eval.pretrain import evaluate_pretraining
     from ttp_rl.hand import make_hand_model
     from ttp_rl.modules import make_ttp_policy
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
+    from ttp_rl.spaces.delta import StateActionTransform
     from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.distributed import init_distributed, shutdown_distributed
     from ttp_rl.train.trainer import TrainingDiverged, train, warmup_cosine
@@ -134,10 +147,11 @@ def run(cfg: DictConfig) -> dict:
     config = _model_config(cfg)
     size = (config.image_size, config.image_size)
     train_ds = TactileChunkDataset(root, split="train", fraction=d.fraction, image_size=size, **common)
-    norms = _fit_normalizers(train_ds, d.normalization)
-    mapping = {keys.STATE_KEY: norms["state"], keys.ACTION_CHUNK_KEY: norms["action"]}
-    train_ds.normalizer = mapping
-    val_ds = TactileChunkDataset(root, split="val", image_size=size, normalizer=mapping, **common)
+    norms = _fit_normalizers(train_ds, d.normalization, delta=d.delta_actions, seed=cfg.seed)
+    transform = StateActionTransform(state_normalizer=norms["state"],
+                                     action_normalizer=norms["action"], delta=d.delta_actions)
+    train_ds.normalizer = transform
+    val_ds = TactileChunkDataset(root, split="val", image_size=size, normalizer=transform, **common)
     log.info("data %s: %d train / %d val samples", root, len(train_ds), len(val_ds))
 
     policy = make_ttp_policy(config).to(info.device)
@@ -165,7 +179,8 @@ def run(cfg: DictConfig) -> dict:
         metrics = evaluate_pretraining(policy=policy, batches=val_loader,
                                        state_normalizer=norms["state"],
                                        action_normalizer=norms["action"], hands=hands,
-                                       max_batches=cfg.eval.batches)
+                                       max_batches=cfg.eval.batches,
+                                       delta_actions=d.delta_actions)
         if rerun_log is not None:  # the first validation batch's predictions, on the hands
             from ttp_rl.viz import log_predictions
 

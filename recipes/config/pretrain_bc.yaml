@@ -30,14 +30,18 @@ data:
   val_fraction: 0.1
   num_workers: 0       # DataLoader workers (0 is fastest on 2 cores: see benchmarks/bench_data.py)
   normalization: quantile  # quantile (q01/q99 -> [-1, 1]) | mean_std | min_max
+  delta_actions: true  # chunks relative to the current state (openpi's DeltaActions); see ttp_rl/spaces/delta.py
 
 hand:
   mano_dir: null       # folder with MANO_RIGHT.pkl / MANO_LEFT.pkl; null: the stand-in hand
 
 train:
-  steps: 600
-  batch_size: 32
-  lr: 1.0e-4
+  steps: 400
+  batch_size: 16
+  # The paper's 1e-4 is for fine-tuning a pre-initialised 2B VLM for 150k steps; the tiny model,
+  # trained from scratch in a few hundred CPU steps, learns far too slowly with it (measured at
+  # step 100: MPJPE 180 mm vs 120 mm, tactile error 0.30 vs 0.15). train.lr=1e-4 is the paper's.
+  lr: 1.0e-3
   weight_decay: 1.0e-5
   warmup_ratio: 0.05
   grad_clip: 1.0
@@ -46,7 +50,7 @@ train:
   lambda_tac: 1.0
   log_every: 10
   eval_every: 200
-  checkpoint_every: 200
+  checkpoint_every: 100
   find_unused_parameters: true  # DDP: MPG's anchor projections get no gradient (stop-grad on g),
                                # nor does the last query block's MLP (the answer reads only its K/V)
 

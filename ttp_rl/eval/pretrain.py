@@ -33,6 +33,7 @@ from ttp_rl import keys
 from ttp_rl.eval import motion
 from ttp_rl.hand.model import HandModel
 from ttp_rl.spaces.action import slot
+from ttp_rl.spaces.delta import delta_dims, from_delta
 from ttp_rl.spaces.embodiments import embodiment_id, get_embodiment
 from ttp_rl.spaces.normalizer import Normalizer
 
@@ -76,6 +77,7 @@ def evaluate_pretraining(
     action_normalizer: Normalizer | None,
     hands: dict[str, HandModel],
     max_batches: int | None = None,
+    delta_actions: bool = False,
 ) -> dict[str, float]:
     """Run the policy on validation batches and return the metrics of the module docstring.
 
@@ -87,6 +89,8 @@ def evaluate_pretraining(
             with (None: the batches are in raw units).
         hands: ``{"right": HandModel, "left": HandModel}`` (the sides to evaluate).
         max_batches: stop after this many batches.
+        delta_actions: the batches' chunks are relative to the state
+            (:mod:`ttp_rl.spaces.delta`); they are made absolute before scoring.
     """
     human = embodiment_id(HUMAN_EMBODIMENT)
     adapter = get_embodiment(HUMAN_EMBODIMENT)
@@ -115,6 +119,9 @@ def evaluate_pretraining(
             true = action_normalizer.denormalize(true, emb)
         if state_normalizer is not None:
             state = state_normalizer.denormalize(state, emb)
+        if delta_actions:
+            dims = delta_dims(batch.get(keys.ACTION_MASK_KEY), batch.get(keys.STATE_MASK_KEY))
+            pred, true = from_delta(pred, state, dims), from_delta(true, state, dims)
         # unused dims carry noise in a sample: keep only the embodiment's own dims
         amask = adapter.action_mask(device=pred.device) | adapter.state_mask(device=pred.device)
         pred = pred * amask
