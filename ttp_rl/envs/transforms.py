@@ -3,7 +3,9 @@
 - :class:`UnifiedActionTransform`: the policy writes the unified 200-dim action; the transform
   reads it back through the embodiment's adapter and converts it to the ManiSkill controller's
   native action (``pd_ee_pose``: tcp position + XYZ Euler angles + gripper; ``pd_joint_pos``: 7
-  joints + gripper).
+  joints + gripper). With ``eef_reference=True`` (the default of :func:`make_tactile_env`) the
+  eef rotation of the unified state and action is expressed relative to
+  :data:`EEF_REFERENCE_ROTATION` (the gripper-down pose), see :func:`eef_rotation_to_reference`.
 - :class:`TactileHistoryTransform`: the strided history ``[o_{t-d(L-1)}, ..., o_t]`` of the
   unified touch, online, with the same convention as :func:`ttp_rl.spaces.history.
   strided_history` (entries before the episode start repeat its first frame and are flagged).
@@ -25,6 +27,9 @@ from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
 from ttp_rl import keys
 
 __all__ = [
+    "EEF_REFERENCE_ROTATION",
+    "eef_rotation_to_reference",
+    "eef_rotation_from_reference",
     "GRIPPER_Q_MIN",
     "GRIPPER_Q_MAX",
     "unified_to_native_action",
@@ -40,6 +45,42 @@ __all__ = [
 GRIPPER_Q_MIN, GRIPPER_Q_MAX = -0.01, 0.04
 _FINGER_OPEN = 0.04
 CONTROL_MODES = ("pd_ee_pose", "pd_joint_pos")
+
+#: float ``[3, 3]``: the reference orientation R_ref of the unified eef rotation, the panda's
+#: gripper-down tcp pose in the robot root frame (a rotation by pi about the root's x axis; the
+#: native axis-angle there is ``(pi, 0, 0)``). Near it, the raw axis-angle has norm ~pi and flips
+#: sign between steps (a 2 pi jump); relative to it the nominal rotation is ~0 and continuous.
+EEF_REFERENCE_ROTATION = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+
+
+def eef_rotation_to_reference(axis_angle: torch.Tensor) -> torch.Tensor:
+    """Root-frame eef axis-angle ``[*B, 3]`` -> axis-angle of ``R_ref^T R`` ``[*B, 3]``.
+
+    The rotation relative to :data:`EEF_REFERENCE_ROTATION` (in the reference's own frame), so
+    the gripper-down pose is ``0``. ttp_rl's own convention for arm grippers (the paper leaves
+    the rotation parameterisation of the eef slots open); inverse:
+    :func:`eef_rotation_from_reference`.
+
+    >>> import math, torch
+    >>> eef_rotation_to_reference(torch.tensor([[math.pi, 0.0, 0.0]])).abs().max() < 1e-6
+    tensor(True)
+    """
+    rc = _rc()
+    ref = EEF_REFERENCE_ROTATION.to(axis_angle)
+    rel = ref.transpose(-1, -2) @ rc.axis_angle_to_matrix(axis_angle)  # [*B, 3, 3]
+    return rc.matrix_to_axis_angle(rel)
+
+
+def eef_rotation_from_reference(relative: torch.Tensor) -> torch.Tensor:
+    """Axis-angle relative to :data:`EEF_REFERENCE_ROTATION` ``[*B, 3]`` -> root-frame
+    axis-angle ``[*B, 3]`` (of ``R_ref exp(relative)``)."""
+    rc = _rc()
+    return rc.matrix_to_axis_angle(_from_reference_matrix(relative))
+
+
+def _from_reference_matrix(relative: torch.Tensor) -> torch.Tensor:
+    rc = _rc()
+    return EEF_REFERENCE_ROTATION.to(relative) @ rc.axis_angle_to_matrix(relative)  # [*B, 3, 3]
 
 
 def _rc():
@@ -58,6 +99,11 @@ def _check_mode(control_mode: str) -> None:
         )
 
 
+def _gripper_command(opening: torch.Tensor) -> torch.Tensor:
+    """Unified gripper opening ``[*B, 1]`` in [0, 1] -> the controller's normalised command."""
+    return (opening * _FINGER_OPEN - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
+
+
 def unified_to_native_action(native14: torch.Tensor, *, control_mode: str) -> torch.Tensor:
     """``franka_gripper`` native vector ``[*B, 14]`` -> controller action.
 
@@ -66,8 +112,7 @@ def unified_to_native_action(native14: torch.Tensor, *, control_mode: str) -> to
     = 7 joints, gripper; the eef dims are not executed.
     """
     _check_mode(control_mode)
-    opening = native14[..., 13:14]
-    grip = (opening * _FINGER_OPEN - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
+    grip = _gripper_command(native14[..., 13:14])
     if control_mode == "pd_joint_pos":
         return torch.cat([native14[..., :7], grip], dim=-1)  # [*B, 8]
     rc = _rc()
@@ -105,22 +150,52 @@ class UnifiedActionTransform(Transform):
     :func:`unified_to_native_action` converts it. Non-finite values pass through unchanged so
     that the env flags them (it never sends them to the simulator).
 
+    With ``eef_reference`` the unified ``eef_rotation`` slot of the observed state
+    ``("observation", "state")`` ``[*B, 200]`` (forward) and of the action (inverse) is relative
+    to :data:`EEF_REFERENCE_ROTATION`: the state is mapped by :func:`eef_rotation_to_reference`,
+    the action's rotation is composed back (``R = R_ref exp(a)``) before the Euler conversion,
+    so the round trip to the native ``pd_ee_pose`` action is exact.
+
     Keyword Args:
         embodiment: registry name (``"franka_gripper"``).
         control_mode: the env's controller.
+        eef_reference: express the eef rotation relative to the gripper-down reference.
     """
 
-    def __init__(self, *, embodiment: str = "franka_gripper", control_mode: str = "pd_ee_pose"):
-        super().__init__(in_keys_inv=[keys.ACTION_KEY], out_keys_inv=[keys.ACTION_KEY])
+    def __init__(self, *, embodiment: str = "franka_gripper", control_mode: str = "pd_ee_pose",
+                 eef_reference: bool = False):
+        in_keys = [keys.STATE_KEY] if eef_reference else []
+        super().__init__(in_keys=in_keys, out_keys=list(in_keys),
+                         in_keys_inv=[keys.ACTION_KEY], out_keys_inv=[keys.ACTION_KEY])
         _check_mode(control_mode)
+        from ttp_rl.spaces.action import slot
         from ttp_rl.spaces.embodiments import get_embodiment
 
         self.embodiment = get_embodiment(embodiment)
         self.control_mode = control_mode
+        self.eef_reference = bool(eef_reference)
+        self._rot = slot("eef_rotation")
+        if self.eef_reference and not self.embodiment.state_mask()[self._rot].all():
+            raise ValueError(f"eef_reference=True needs an embodiment with an 'eef_rotation' "
+                             f"slot; {embodiment!r} has none")
+
+    def _apply_transform(self, state: torch.Tensor) -> torch.Tensor:
+        out = state.clone()  # [*B, 200]
+        out[..., self._rot] = eef_rotation_to_reference(state[..., self._rot])
+        return out
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._call(tensordict_reset) if self.eef_reference else tensordict_reset
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
-        native = self.embodiment.from_unified(action, strict=False, validate=False)
-        return unified_to_native_action(native, control_mode=self.control_mode)
+        native = self.embodiment.from_unified(action, strict=False, validate=False)  # [*B, 14]
+        if not self.eef_reference or self.control_mode != "pd_ee_pose":
+            # (pd_joint_pos does not execute the eef dims: nothing to map back)
+            return unified_to_native_action(native, control_mode=self.control_mode)
+        rc = _rc()
+        euler = rc.matrix_to_euler_angles(_from_reference_matrix(native[..., 10:13]), "XYZ")
+        grip = _gripper_command(native[..., 13:14])  # [*B, 1]
+        return torch.cat([native[..., 7:10], euler, grip], dim=-1)  # [*B, 7]
 
     def transform_action_spec(self, action_spec):
         return Unbounded((*action_spec.shape[:-1], keys.ACTION_DIM), device=action_spec.device)
@@ -130,6 +205,9 @@ class UnifiedActionTransform(Transform):
         full = input_spec["full_action_spec"]
         full[keys.ACTION_KEY] = self.transform_action_spec(full[keys.ACTION_KEY])
         return input_spec
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        return observation_spec
 
 
 class TactileHistoryTransform(Transform):
@@ -251,17 +329,21 @@ def make_tactile_env(
     unified_action: bool = True,
     history_length: int = 4,
     history_stride: int = 8,
+    eef_reference: bool = True,
     **env_kwargs,
 ) -> TransformedEnv:
     """``ManiSkillTactileEnv(env_id, **env_kwargs)`` with InitTracker, the unified action map
-    (``unified_action=True``) and the tactile history (``history_length > 0``)."""
+    (``unified_action=True``; its eef rotation relative to the gripper-down reference with
+    ``eef_reference``, see :class:`UnifiedActionTransform`) and the tactile history
+    (``history_length > 0``)."""
     from ttp_rl.envs.env import ManiSkillTactileEnv
 
     env = ManiSkillTactileEnv(env_id, **env_kwargs)
     transforms = [InitTracker()]
     if unified_action:
         transforms.append(
-            UnifiedActionTransform(embodiment=env.embodiment.name, control_mode=env.control_mode)
+            UnifiedActionTransform(embodiment=env.embodiment.name, control_mode=env.control_mode,
+                                   eef_reference=eef_reference)
         )
     if history_length > 0:
         transforms.append(TactileHistoryTransform(length=history_length, stride=history_stride))

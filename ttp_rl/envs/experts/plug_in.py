@@ -50,6 +50,9 @@ class PlugInExpert(TensorDictModuleBase):
         max_step: largest tcp translation per step (m).
         seed: seed of the estimate noise.
         embodiment: the embodiment whose unified state / action it uses.
+        eef_reference: the unified eef rotation is relative to the gripper-down reference
+            (``make_tactile_env(eef_reference=True)``, the default; see
+            :func:`ttp_rl.envs.transforms.eef_rotation_to_reference`).
     """
 
     def __init__(
@@ -64,6 +67,7 @@ class PlugInExpert(TensorDictModuleBase):
         max_step: float = 0.01,
         seed: int = 0,
         embodiment: str = "franka_gripper",
+        eef_reference: bool = True,
     ) -> None:
         super().__init__()
         from ttp_rl.spaces.embodiments import get_embodiment
@@ -73,6 +77,7 @@ class PlugInExpert(TensorDictModuleBase):
         self.push_speed, self.jam_shear = float(push_speed), float(jam_shear)
         self.search_step, self.max_step = float(search_step), float(max_step)
         self.retreat = float(retreat)
+        self.eef_reference = bool(eef_reference)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.in_keys = [
             keys.STATE_KEY,
@@ -111,6 +116,11 @@ class PlugInExpert(TensorDictModuleBase):
         b = td.shape[0]
         state = td.get(keys.STATE_KEY)  # [b, 200]
         native = self.embodiment.from_unified(state, strict=False, validate=False)  # [b, 14]
+        if self.eef_reference:
+            from ttp_rl.envs.transforms import eef_rotation_from_reference
+
+            native = native.clone()
+            native[:, 10:13] = eef_rotation_from_reference(native[:, 10:13])
         plug = td.get((keys.ENV_INFO_KEY, "plug_pose"))  # [b, 7]
         goal = td.get((keys.ENV_INFO_KEY, "goal_pose"))  # [b, 7]
         shear = td.get((keys.ENV_INFO_KEY, "pad_force"))[..., 1:].norm(dim=-1).sum(-1)  # [b]
@@ -169,6 +179,10 @@ class PlugInExpert(TensorDictModuleBase):
         out = native.clone()
         out[:, 7:10] = tcp_p + delta
         out[:, 10:13] = rc.quaternion_to_axis_angle(want_q)
+        if self.eef_reference:
+            from ttp_rl.envs.transforms import eef_rotation_to_reference
+
+            out[:, 10:13] = eef_rotation_to_reference(out[:, 10:13])
         out[:, 13] = 0.0  # gripper closed on the plug
         action = self.embodiment.to_unified(out, validate=False)  # [b, 200]
         tensordict.set(keys.ACTION_KEY, action.reshape(*batch, keys.ACTION_DIM))
