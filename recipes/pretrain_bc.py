@@ -182,11 +182,22 @@ def run(cfg: DictConfig) -> dict:
                                        max_batches=cfg.eval.batches,
                                        delta_actions=d.delta_actions)
         if rerun_log is not None:  # the first validation batch's predictions, on the hands
+            from ttp_rl import keys
+            from ttp_rl.spaces.delta import delta_dims
             from ttp_rl.viz import log_predictions
 
-            batch = next(iter(val_loader)).to(info.device)
-            log_predictions(rerun_log, policy(batch.clone(False)), step=step,
-                            state_normalizer=norms["state"], action_normalizer=norms["action"])
+            out = policy(next(iter(val_loader)).to(info.device))
+            emb = out.get(keys.EMBODIMENT_KEY)
+            state_raw = norms["state"].denormalize(out.get(keys.STATE_KEY), emb)
+            dims = delta_dims(out.get(keys.ACTION_MASK_KEY), out.get(keys.STATE_MASK_KEY))
+            for key in (keys.ACTION_SAMPLE_KEY, keys.ACTION_CHUNK_KEY):  # absolute, raw units
+                out.set(key, transform.restore_chunk(out.get(key), state_raw=state_raw,
+                                                     embodiment_id=emb, dims=dims))
+            out.set(keys.STATE_KEY, state_raw)
+            if keys.TACTILE_SAMPLE_KEY in out.keys(include_nested=True):
+                # shown on the readings' range, as scored (ttp_rl.eval.pretrain)
+                out.set(keys.TACTILE_SAMPLE_KEY, out.get(keys.TACTILE_SAMPLE_KEY).clamp(0.0, 1.0))
+            log_predictions(rerun_log, out, step=step)
         return metrics
 
     def batches(start: int):

@@ -51,8 +51,12 @@ def _weights(run_dir: Path, step: int) -> dict[str, torch.Tensor]:
 def test_short_run_writes_metrics_and_checkpoint(dataset, tmp_path):
     run_dir = tmp_path / "run"
     _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=3", "train.eval_every=0",
-          "train.checkpoint_every=0", *SMALL])
+          "train.checkpoint_every=0", "log.rerun=true", *SMALL])
     metrics = json.loads((run_dir / "metrics.json").read_text())
+    rrd = run_dir / "rerun" / "val.rrd"  # validation predictions, one logged per evaluation
+    verify = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
+                            capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr
     for split in ("initial", "final"):
         for k in ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_error",
                   "tactile_error_last_reading"):
