@@ -390,6 +390,17 @@ def run(cfg: DictConfig) -> dict:
                         max_episode_steps=task.max_episode_steps, history=d.history,
                         stride=d.stride, rgb=True)
     t_eval = time.perf_counter()
+    on_batch = None
+    if cfg.log.rerun:
+        from ttp_rl.viz import log_rollout
+
+        logged: dict[str, int] = {}
+
+        def on_batch(split, batch):  # one recording per collected batch of a split
+            i = logged[split] = logged.get(split, -1) + 1
+            log_rollout(run_dir / "rerun" / f"eval_{split}_{i}.rrd", rollout=batch,
+                        jpeg_quality=90)
+
     report = evaluate_policy(
         lambda: make_env_actor(policy, state_normalizer=norms["state"],
                                action_normalizer=norms["action"], tactile=bool(cfg.tactile),
@@ -397,7 +408,7 @@ def run(cfg: DictConfig) -> dict:
                                chunk=d.chunk, replan_interval=e.replan_interval,
                                autocast_dtype=bf16),
         splits=splits, episodes=n, seed=e.seed, env_kwargs=kwargs,
-        out_path=run_dir / "eval_policy.json")
+        out_path=run_dir / "eval_policy.json", on_batch=on_batch)
     eval_s = time.perf_counter() - t_eval
     expert = (expert_rates(splits=splits, episodes=n, seed=e.seed, kwargs=kwargs,
                            cache_dir=cfg.demos.cache_dir) if e.expert else None)

@@ -65,6 +65,7 @@ eval:
 
 log:
   backend: csv
+  rerun: false         # true: log every evaluation rollout batch to <run_dir>/rerun/eval_<split>_<i>.rrd
 
 hydra:
   run:

@@ -2,6 +2,7 @@
 and the custom-pipeline example."""
 
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -166,7 +167,13 @@ def demo_cache(tmp_path_factory):
 @pytest.mark.sim
 @pytest.mark.slow
 def test_end_to_end_init_none(tmp_path, demo_cache):
-    m = _run(tmp_path, demo_cache, "init=none")
+    m = _run(tmp_path, demo_cache, "init=none", "log.rerun=true")
+    rrds = sorted((tmp_path / "run" / "rerun").glob("eval_*.rrd"))
+    assert {p.name.split("_")[1] for p in rrds} == {"id", "ood"}
+    rerun = Path(sys.executable).with_name("rerun")
+    verify = subprocess.run([str(rerun), "rrd", "verify", *map(str, rrds)], capture_output=True,
+                            text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr
     for field in METRIC_FIELDS:
         assert field in m, field
     assert m["episodes_per_split"] == 1 and m["init"]["mode"] == "none"

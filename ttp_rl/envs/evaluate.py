@@ -21,6 +21,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import torch
+from tensordict import TensorDictBase
 
 from ttp_rl import keys
 
@@ -94,6 +95,7 @@ def evaluate_policy(
     metrics: Sequence[str] = _DEFAULT_METRICS,
     env_kwargs: Mapping | None = None,
     out_path: str | Path | None = None,
+    on_batch: Callable[[str, TensorDictBase], None] | None = None,
 ) -> dict:
     """Run ``episodes`` episodes of a policy on each split and summarise them.
 
@@ -109,6 +111,8 @@ def evaluate_policy(
         metrics: info entries summarised (read at each episode's last step).
         env_kwargs: keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env`.
         out_path: write the report there as JSON.
+        on_batch: called as ``on_batch(split, batch)`` with every collected rollout batch
+            ``[T]`` (e.g. to log it with :func:`ttp_rl.viz.log_rollout`).
 
     Returns:
         ``{"seed", "episodes", "splits": {name: {"env_id", "success_rate", "metrics",
@@ -137,6 +141,8 @@ def evaluate_policy(
         lengths: dict[int, int] = {}
         try:
             for batch in collector:
+                if on_batch is not None:
+                    on_batch(split, batch)
                 results.extend(_episodes_from_batch(batch, metrics, lengths))
                 if len(results) >= episodes:
                     break
