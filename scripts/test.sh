@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Install what is missing, then run the test suite: the README's test command and what CI runs.
 #
-#   bash scripts/test.sh                 # the default suite: everything, simulator tests included,
-#                                        # except those marked `slow`
-#   TTP_RL_TEST_SLOW=1 bash scripts/test.sh   # also the slow tests
+#   bash scripts/test.sh                 # the whole suite, simulator and `slow` tests included
+#                                        # (about 3 minutes on 2 cores once installed)
+#   TTP_RL_TEST_FAST=1 bash scripts/test.sh   # skip the tests marked `slow`
 #   bash scripts/test.sh tests/hand      # extra pytest arguments are passed through
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -11,8 +11,8 @@ cd "$root"
 bash scripts/setup.sh
 venv="${TTP_RL_VENV:-$root/.venv}"
 
-marker=(-m "not slow")
-[ "${TTP_RL_TEST_SLOW:-0}" = "1" ] && marker=()
+marker=()
+[ "${TTP_RL_TEST_FAST:-0}" = "1" ] && marker=(-m "not slow")
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 
 set +e
