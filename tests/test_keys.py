@@ -71,3 +71,9 @@ def test_missing_required_keys_reported():
     del td[keys.ACTION_CHUNK_KEY]
     issues = keys.validate_ttp_tensordict(td, raise_on_error=False)
     assert any("missing action chunk" in i for i in issues)
+
+
+def test_proxy_tactile_may_leave_the_unit_range():
+    td = _sample()
+    td.set(keys.TACTILE_KEY, torch.full((3, 2, 351), -0.5))
+    assert keys.validate_ttp_tensordict(td, tactile_in_unit_range=False) == []

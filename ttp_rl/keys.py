@@ -230,6 +230,7 @@ def validate_ttp_tensordict(
     require_action_chunk: bool = True,
     require_tactile_chunk: bool = True,
     require_instruction: bool = True,
+    tactile_in_unit_range: bool = True,
     raise_on_error: bool = True,
 ) -> list[str]:
     """Validate a tensordict against ttp_rl's schema (on top of :func:`validate_vla_tensordict`).
@@ -244,6 +245,8 @@ def validate_ttp_tensordict(
         require_action_chunk: a missing ``("vla_action", "chunk")`` is an error.
         require_tactile_chunk: a missing ``("vla_tactile", "chunk")`` is an error.
         require_instruction: a missing instruction (raw or tokenized) is an error.
+        tactile_in_unit_range: tactile values outside [0, 1] are an error (sensor readings);
+            pass False for the paper's tactile proxy ``pad(s_t - a_{t-1})``, which is not.
         raise_on_error: raise ``ValueError`` listing every issue instead of returning them.
 
     Returns:
@@ -306,7 +309,7 @@ def validate_ttp_tensordict(
     }
     if len(set(lengths.values())) > 1:
         issues.append(f"chunk lengths K disagree across keys: {lengths}")
-    for key in (TACTILE_KEY, TACTILE_HISTORY_KEY, TACTILE_CHUNK_KEY):
+    for key in (TACTILE_KEY, TACTILE_HISTORY_KEY, TACTILE_CHUNK_KEY) if tactile_in_unit_range else ():
         if key in present:
             value = tensordict.get(key)
             if value.is_floating_point() and value.numel() and bool(
