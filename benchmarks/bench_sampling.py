@@ -4,7 +4,7 @@
 Runs the tiny config at batch 1 (``--quick``: fewer repeats). Both schedules are timed
 interleaved (median of ``--repeats`` rounds) so that load from other processes hits both alike;
 FLOPs are counted with ``torch.utils.flop_counter`` (attention included, see
-:func:`_attention_flops`). The LAST line printed is one JSON object:
+:func:`_flops.attention_flops`). The LAST line printed is one JSON object:
 ``steps``, ``ms_cached``, ``ms_uncached``, ``speedup`` (uncached / cached), ``flops_ratio``
 (uncached / cached FLOPs), ``efficiency`` (speedup / flops_ratio), ``ms_one_forward`` (one
 training-style forward: encode the query + one velocity), the token counts and the FLOPs.
@@ -25,6 +25,7 @@ import time
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch
+from _flops import attention_flops  # benchmarks/_flops.py (the script's folder is on sys.path)
 from torch.utils.flop_counter import FlopCounterMode
 
 from ttp_rl.modules import TTPConfig, make_fake_batch, make_ttp_policy
@@ -36,25 +37,10 @@ def _observation(policy, td) -> Observation:
     return Observation(*(td.get(s.key) for s in specs))
 
 
-def _attention_flops() -> dict:
-    """FLOP formulas for the CPU flash-attention kernels, which ``FlopCounterMode`` does not count
-    by itself (it would report 0 FLOPs for every attention on this CPU)."""
-    from torch.utils.flop_counter import sdpa_backward_flop_count, sdpa_flop_count
-
-    aten = torch.ops.aten
-
-    def forward(query, key, value, *args, out_shape=None, **kwargs):
-        return sdpa_flop_count(query, key, value)
-
-    def backward(grad_out, query, key, value, *args, out_shape=None, **kwargs):
-        return sdpa_backward_flop_count(grad_out, query, key, value)
-
-    return {aten._scaled_dot_product_flash_attention_for_cpu: forward,
-            aten._scaled_dot_product_flash_attention_for_cpu_backward: backward}
 
 
 def _flops(fn) -> int:
-    with FlopCounterMode(display=False, custom_mapping=_attention_flops()) as counter:
+    with FlopCounterMode(display=False, custom_mapping=attention_flops()) as counter:
         fn()
     return counter.get_total_flops()
 

@@ -29,27 +29,11 @@ import time
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch
+from _flops import attention_flops  # benchmarks/_flops.py (the script's folder is on sys.path)
 from torch.utils.flop_counter import FlopCounterMode
 
 from ttp_rl.modules import get_config, make_fake_batch, make_ttp_policy
 from ttp_rl.objectives import FlowMatchingLoss
-
-
-def _attention_flops() -> dict:
-    """FLOP formulas for the CPU flash-attention kernels, which ``FlopCounterMode`` does not count
-    by itself (it would report 0 FLOPs for every attention on this CPU)."""
-    from torch.utils.flop_counter import sdpa_backward_flop_count, sdpa_flop_count
-
-    aten = torch.ops.aten
-
-    def forward(query, key, value, *args, out_shape=None, **kwargs):
-        return sdpa_flop_count(query, key, value)
-
-    def backward(grad_out, query, key, value, *args, out_shape=None, **kwargs):
-        return sdpa_backward_flop_count(grad_out, query, key, value)
-
-    return {aten._scaled_dot_product_flash_attention_for_cpu: forward,
-            aten._scaled_dot_product_flash_attention_for_cpu_backward: backward}
 
 
 class _Setup:
@@ -85,7 +69,7 @@ class _Setup:
 
     def flops(self) -> int:
         """FLOPs of forward + backward (the optimizer's elementwise update is not counted)."""
-        with FlopCounterMode(display=False, custom_mapping=_attention_flops()) as counter:
+        with FlopCounterMode(display=False, custom_mapping=attention_flops()) as counter:
             with self._autocast():
                 out = self.loss_module(self.data)
                 total = out["loss_action"] + out["loss_tactile"]

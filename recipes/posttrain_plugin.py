@@ -221,20 +221,6 @@ def _model_config(cfg: DictConfig):
                       vlm_path=m.vlm_path, chunk=cfg.data.chunk, history=cfg.data.history)
 
 
-def _fit_normalizers(ds, mode: str):
-    from ttp_rl import keys
-    from ttp_rl.spaces import EMBODIMENTS, Normalizer
-
-    out = {}
-    for name, key, mask_key in (("state", keys.STATE_KEY, keys.STATE_MASK_KEY),
-                                ("action", keys.ACTION_KEY, keys.ACTION_MASK_KEY)):
-        x, emb = ds.frame_values(key)
-        mask, _ = ds.frame_values(mask_key)
-        out[name] = Normalizer.fit(x.double(), mask=mask, embodiment_ids=emb,
-                                   num_embodiments=len(EMBODIMENTS), mode=mode)
-    return out
-
-
 #: unified slots whose action chunk is learnt relative to the current state (openpi-style delta
 #: actions): the chunk of absolute tcp targets becomes small offsets from the current pose.
 DELTA_SLOTS = ("eef_position", "eef_rotation")
@@ -256,24 +242,12 @@ def delta_dims(enabled: bool) -> torch.Tensor:
     return mask
 
 
-def _fit_chunk_normalizer(ds, dims: torch.Tensor, mode: str, batch: int = 256):
-    """Fit the action normaliser on the training chunks ``[N*K, 200]`` (as the loss sees them:
-    deltas on ``dims``, padded steps excluded); constant dims get :data:`CONSTANT_DIM_SCALE`."""
-    from ttp_rl import keys
-    from ttp_rl.spaces import EMBODIMENTS, Normalizer
+def _fit_chunk_normalizer(ds, dims: torch.Tensor, mode: str):
+    """Fit the action normaliser on the training chunks (as the loss sees them: deltas on
+    ``dims``, padded steps excluded); constant dims get :data:`CONSTANT_DIM_SCALE`."""
+    from ttp_rl.data.normalization import fit_chunk_normalizer
 
-    xs, masks, ids = [], [], []
-    for start in range(0, len(ds), batch):
-        b = ds.__getitems__(list(range(start, min(start + batch, len(ds)))))
-        chunk = to_delta(b.get(keys.ACTION_CHUNK_KEY), b.get(keys.STATE_KEY), dims)
-        valid = ~b.get(keys.ACTION_IS_PAD_KEY)  # [b, K]
-        mask = b.get(keys.ACTION_MASK_KEY)[:, None].expand(chunk.shape)  # [b, K, 200]
-        xs.append(chunk[valid])
-        masks.append(mask[valid])
-        ids.append(b.get(keys.EMBODIMENT_KEY)[:, None].expand(valid.shape)[valid])
-    x, m, e = torch.cat(xs), torch.cat(masks), torch.cat(ids)
-    norm = Normalizer.fit(x.double(), mask=m, embodiment_ids=e, num_embodiments=len(EMBODIMENTS),
-                          mode=mode)
+    norm, x, m, e = fit_chunk_normalizer(ds, mode=mode, delta=dims)
     used = m.any(0)
     span = torch.where(m, x, torch.nan)
     const = used & ((span.nan_to_num(-torch.inf).amax(0) - span.nan_to_num(torch.inf).amin(0))
@@ -342,9 +316,11 @@ def run(cfg: DictConfig) -> dict:
     ds = TactileChunkDataset(root, split="train", chunk=d.chunk, history=d.history,
                              stride=d.stride, val_fraction=d.val_fraction,
                              image_size=(config.image_size, config.image_size), seed=cfg.seed)
-    norms = _fit_normalizers(ds, d.normalization)
+    from ttp_rl.data.normalization import fit_state_normalizer
+
     dims = delta_dims(bool(d.delta_actions))
-    norms["action"] = _fit_chunk_normalizer(ds, dims, d.normalization)
+    norms = {"state": fit_state_normalizer(ds, mode=d.normalization),
+             "action": _fit_chunk_normalizer(ds, dims, d.normalization)}
 
     def prepare(batch):
         ids, state = batch.get(keys.EMBODIMENT_KEY), batch.get(keys.STATE_KEY)

@@ -71,33 +71,6 @@ def _model_config(cfg: DictConfig):
                       history=cfg.data.history)
 
 
-def _fit_normalizers(ds, mode: str, *, delta: bool, seed: int, max_samples: int = 4096):
-    """State statistics from every train frame; action statistics from the chunks (relative to
-    the state when ``delta``) of up to ``max_samples`` train samples, over their valid steps."""
-    from ttp_rl import keys
-    from ttp_rl.spaces import EMBODIMENTS, Normalizer
-    from ttp_rl.spaces.delta import delta_dims, to_delta
-
-    x, emb = ds.frame_values(keys.STATE_KEY)
-    mask, _ = ds.frame_values(keys.STATE_MASK_KEY)
-    state = Normalizer.fit(x.double(), mask=mask, embodiment_ids=emb,
-                           num_embodiments=len(EMBODIMENTS), mode=mode)
-    g = torch.Generator().manual_seed(seed)
-    idx = torch.randperm(len(ds), generator=g)[:max_samples]
-    b = ds.__getitems__(idx)  # raw: the dataset's normaliser is not set yet
-    chunk = b.get(keys.ACTION_CHUNK_KEY)  # [N, K, 200]
-    if delta:
-        dims = delta_dims(b.get(keys.ACTION_MASK_KEY), b.get(keys.STATE_MASK_KEY))
-        chunk = to_delta(chunk, b.get(keys.STATE_KEY), dims)
-    valid = ~b.get(keys.ACTION_IS_PAD_KEY)  # [N, K]
-    k = chunk.shape[1]
-    amask = b.get(keys.ACTION_MASK_KEY)[:, None].expand(-1, k, -1)[valid]  # [M, 200]
-    ids = b.get(keys.EMBODIMENT_KEY)[:, None].expand(-1, k)[valid]  # [M]
-    action = Normalizer.fit(chunk[valid].double(), mask=amask, embodiment_ids=ids,
-                            num_embodiments=len(EMBODIMENTS), mode=mode)
-    return {"state": state, "action": action}
-
-
 def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
     rows = [f"{'metric':<28}{'step 0':>12}{f'step {steps}':>14}"]
     for k in MOTION_KEYS:
@@ -113,6 +86,7 @@ def run(cfg: DictConfig) -> dict:
     """Pre-train from a composed config; returns the metrics.json content."""
     t0 = time.perf_counter()
 
+    from ttp_rl.data.normalization import fit_chunk_normalizer, fit_state_normalizer
     from ttp_rl.data.samples import TactileChunkDataset, collate_batch, make_dataloader
     from ttp_rl.eval.pretrain import evaluate_pretraining
     from ttp_rl.hand import make_hand_model
@@ -147,7 +121,9 @@ def run(cfg: DictConfig) -> dict:
     config = _model_config(cfg)
     size = (config.image_size, config.image_size)
     train_ds = TactileChunkDataset(root, split="train", fraction=d.fraction, image_size=size, **common)
-    norms = _fit_normalizers(train_ds, d.normalization, delta=d.delta_actions, seed=cfg.seed)
+    norms = {"state": fit_state_normalizer(train_ds, mode=d.normalization),
+             "action": fit_chunk_normalizer(train_ds, mode=d.normalization, delta=d.delta_actions,
+                                            max_samples=4096, seed=cfg.seed)[0]}
     transform = StateActionTransform(state_normalizer=norms["state"],
                                      action_normalizer=norms["action"], delta=d.delta_actions)
     train_ds.normalizer = transform
