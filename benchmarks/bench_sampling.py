@@ -1,15 +1,25 @@
-# ruff: noqa: E402  (OMP_WAIT_POLICY must be set before torch loads OpenMP)
 """Sampling speed of the TTP policy: KV-cached vs. recompute-everything Euler sampling.
 
-Runs the tiny config at batch 1 (``--quick``: fewer repeats). Both schedules are timed
-interleaved (median of ``--repeats`` rounds) so that load from other processes hits both alike;
-FLOPs are counted with ``torch.utils.flop_counter`` (attention included, see
-:func:`_flops.attention_flops`). The LAST line printed is one JSON object:
-``steps``, ``ms_cached``, ``ms_uncached``, ``speedup`` (uncached / cached), ``flops_ratio``
-(uncached / cached FLOPs), ``efficiency`` (speedup / flops_ratio), ``ms_one_forward`` (one
-training-style forward: encode the query + one velocity), the token counts and the FLOPs.
+Runs the tiny config at batch 1 (``--quick``: fewer repeats), in two modes over the same
+weights: eager, and compiled (``FlowSampler(compiled=True)``: the query encoder and the per-step
+velocity of both schedules through ``torch.compile``). The schedules are timed interleaved (median of
+``--repeats`` rounds) so that load from other processes hits both alike; FLOPs are counted with
+``torch.utils.flop_counter`` on the eager code (attention included, see
+:func:`_flops.attention_flops`; compilation changes no FLOP). The LAST line printed is one JSON
+object: ``steps``, ``ms_cached``, ``ms_uncached``, ``speedup`` (uncached / cached),
+``flops_ratio`` (uncached / cached FLOPs), ``efficiency`` (speedup / flops_ratio),
+``ms_one_forward`` (one training-style forward: encode the query + one velocity) for the
+headline mode (``mode``: compiled, or eager with ``--no-compile``), the same figures for eager
+under ``eager``, the token counts and the FLOPs.
 
-    python benchmarks/bench_sampling.py [--quick] [--threads 2] [--dtype float32|bfloat16]
+OpenMP's wait policy is left to the environment (recorded as ``omp_wait_policy``). On a busy
+machine ``OMP_WAIT_POLICY=PASSIVE`` keeps spinning threads from stealing each other's cores, but
+it adds a thread wake-up to every parallel op, which a batch-1 cached step (many small ops) pays
+far more than the recompute-everything schedule: measured here on a quiet machine, an eager
+cached step takes 15 ms with PASSIVE and 8 ms with the default.
+
+    python benchmarks/bench_sampling.py [--quick] [--no-compile] [--threads 2]
+        [--dtype float32|bfloat16]
 """
 
 from __future__ import annotations
@@ -20,16 +30,13 @@ import os
 import statistics
 import time
 
-# On a shared machine, OpenMP threads that spin while waiting steal the cores from each other
-# (measured here: 2-thread batch-1 sampling 5x slower under load); PASSIVE makes them sleep.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import torch
 from _flops import attention_flops  # benchmarks/_flops.py (the script's folder is on sys.path)
 from torch.utils.flop_counter import FlopCounterMode
 
 from ttp_rl.modules import TTPConfig, make_fake_batch, make_ttp_policy
 from ttp_rl.modules.model import Observation
+from ttp_rl.modules.sampler import FlowSampler
 
 
 def _observation(policy, td) -> Observation:
@@ -51,12 +58,48 @@ def _time(fn) -> float:
     return (time.perf_counter() - start) * 1e3
 
 
+def _measure(sampler, model, obs, cfg, dtype, repeats: int) -> dict:
+    """Timings (median ms) of cached / uncached sampling and one forward, interleaved."""
+    noise = torch.randn(1, cfg.chunk, 200, dtype=dtype)
+    noise_t = torch.randn(1, cfg.chunk, 2, 351, dtype=dtype)
+    tau = torch.full((1,), 0.5, dtype=dtype)
+
+    def cached():
+        return sampler.sample(obs, use_cache=True)
+
+    def uncached():
+        return sampler.sample(obs, use_cache=False)
+
+    def one_forward():
+        return model(obs, noise, tau, noise_t, tau)
+
+    with torch.inference_mode():
+        torch.manual_seed(1)
+        a_c, _ = cached()  # (compiles, in the compiled mode)
+        torch.manual_seed(1)
+        a_u, _ = uncached()
+        max_diff = (a_c.float() - a_u.float()).abs().max()
+        for _ in range(2):  # warm-up
+            cached(), uncached(), one_forward()
+        t_c, t_u, t_f = [], [], []
+        for _ in range(repeats):
+            t_c.append(_time(cached))
+            t_u.append(_time(uncached))
+            t_f.append(_time(one_forward))
+    ms_c, ms_u, ms_f = (statistics.median(t) for t in (t_c, t_u, t_f))
+    return {"ms_cached": round(ms_c, 2), "ms_uncached": round(ms_u, 2),
+            "speedup": round(ms_u / ms_c, 3), "ms_one_forward": round(ms_f, 2),
+            "max_abs_diff": float(max_diff)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--dtype", choices=["float32", "bfloat16"], default="float32")
+    parser.add_argument("--no-compile", dest="compile", action="store_false",
+                        help="eager only (default: eager, then compiled)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -69,47 +112,30 @@ def main() -> None:
     obs = _observation(policy, td)
     obs = obs._replace(state=obs.state.to(dtype), tactile_history=obs.tactile_history.to(dtype))
     sampler, model = policy.sampler, policy.model
-    steps = sampler.num_steps
-
-    def cached():
-        return sampler.sample(obs, use_cache=True)
-
-    def uncached():
-        return sampler.sample(obs, use_cache=False)
-
-    noise = torch.randn(1, cfg.chunk, 200, dtype=dtype)
-    noise_t = torch.randn(1, cfg.chunk, 2, 351, dtype=dtype)
-    tau = torch.full((1,), 0.5, dtype=dtype)
-
-    def one_forward():
-        return model(obs, noise, tau, noise_t, tau)
-
     with torch.inference_mode():
-        torch.manual_seed(1)
-        a_c, _ = cached()
-        torch.manual_seed(1)
-        a_u, _ = uncached()
-        max_diff = (a_c.float() - a_u.float()).abs().max()
-        flops_c, flops_u = _flops(cached), _flops(uncached)
-        for _ in range(2):  # warm-up
-            cached(), uncached(), one_forward()
-        t_c, t_u, t_f = [], [], []
-        for _ in range(repeats):
-            t_c.append(_time(cached))
-            t_u.append(_time(uncached))
-            t_f.append(_time(one_forward))
-    ms_c, ms_u, ms_f = (statistics.median(t) for t in (t_c, t_u, t_f))
-    speedup, ratio = ms_u / ms_c, flops_u / flops_c
+        flops_c = _flops(lambda: sampler.sample(obs, use_cache=True))
+        flops_u = _flops(lambda: sampler.sample(obs, use_cache=False))
+    ratio = flops_u / flops_c
+    modes = {"eager": _measure(sampler, model, obs, cfg, dtype, repeats)}
+    if args.compile:
+        compiled = FlowSampler(model=model, num_steps=sampler.num_steps, chunk=sampler.chunk,
+                               action_dim=sampler.action_dim, num_hands=sampler.num_hands,
+                               num_taxels=sampler.num_taxels, compiled=True)
+        modes["compiled"] = _measure(compiled, model, obs, cfg, dtype, repeats)
+    for name, m in modes.items():
+        m["efficiency"] = round(m["speedup"] / ratio, 3)
+        print(json.dumps({"mode": name, **m}))
+    mode = "compiled" if args.compile else "eager"
     result = {
         "config": "tiny", "batch": 1, "dtype": args.dtype, "threads": args.threads,
-        "steps": steps, "ms_cached": round(ms_c, 2), "ms_uncached": round(ms_u, 2),
-        "speedup": round(speedup, 3), "flops_ratio": round(ratio, 3),
-        "efficiency": round(speedup / ratio, 3), "ms_one_forward": round(ms_f, 2),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default"), "mode": mode,
+        "steps": sampler.num_steps, **modes[mode], "flops_ratio": round(ratio, 3),
         "gflops_cached": round(flops_c / 1e9, 3), "gflops_uncached": round(flops_u / 1e9, 3),
         "query_tokens": cfg.num_query_tokens, "answer_tokens": cfg.num_answer_tokens,
-        "image_tokens": cfg.num_image_tokens, "max_abs_diff": float(max_diff),
-        "repeats": repeats,
+        "image_tokens": cfg.num_image_tokens, "repeats": repeats,
     }
+    if args.compile:
+        result["eager"] = modes["eager"]
     print(json.dumps(result))
 
 

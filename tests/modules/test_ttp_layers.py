@@ -36,6 +36,28 @@ def test_encoder_shapes():
     assert tac(torch.randn(3, 6, 2, 351), t, torch.ones(3, 2, dtype=torch.bool)).shape == (3, 6, 16)
 
 
+def test_pooled_chunk_embedding_equals_the_mean_of_the_token_embeddings():
+    """MPG's anchors pool the clean chunk before the affine encoders: the same numbers as
+    pooling the K token embeddings (padded steps excluded, an all-padded chunk gives zeros)."""
+    torch.manual_seed(0)
+    t = TimeEmbedding(width=16)(torch.rand(3))
+    is_pad = torch.zeros(3, 6, dtype=torch.bool)
+    is_pad[1, 4:] = True
+    is_pad[2] = True
+    w = (~is_pad).float()
+    weights = w / w.sum(1, keepdim=True).clamp_min(1.0)  # [B, K]
+    avail = torch.tensor([[True, True], [True, False], [False, True]])
+    act = ActionChunkEncoder(width=16, chunk=6, action_dim=200)
+    tac = TactileChunkEncoder(width=16, chunk=6, num_hands=2, num_taxels=351)
+    x_act, x_tac = torch.randn(3, 6, 200), torch.randn(3, 6, 2, 351)
+    with torch.no_grad():
+        ref_act = (act(x_act, t) * weights[..., None]).sum(1)
+        ref_tac = (tac(x_tac, t, avail) * weights[..., None]).sum(1)
+        torch.testing.assert_close(act.pooled(x_act, t, weights), ref_act)
+        torch.testing.assert_close(tac.pooled(x_tac, t, avail, weights), ref_tac)
+    assert ref_act[2].abs().max() == 0 and tac.pooled(x_tac, t, avail, weights)[2].abs().max() == 0
+
+
 def test_masked_inputs_do_not_matter():
     st = StateEncoder(width=16, action_dim=200)
     mask = torch.zeros(2, 200, dtype=torch.bool)

@@ -100,3 +100,23 @@ def test_in_place_kv_buffers_match_concatenation(micro_factory):
         ctx = policy.model.encode_query(obs, reserve=True)
     assert ctx.reserved == 2 * cfg.chunk
     assert ctx.kv[0][0].shape[2] == ctx.mask.shape[1] + 2 * cfg.chunk
+
+
+@pytest.mark.slow
+def test_compiled_sampler_matches_eager(micro):
+    """``compiled=True`` (torch.compile of the encoder and the step velocity) samples the same
+    chunks as eager, in both schedules."""
+    torch.manual_seed(0)
+    eager = make_ttp_policy(micro, tokenize=False)
+    compiled = make_ttp_policy(micro, tokenize=False, model=eager.model, compiled=True)
+    td = make_fake_batch(micro, 2, targets=False, generator=torch.Generator().manual_seed(1))
+    obs = _obs(eager, td)
+    for use_cache in (True, False):
+        out = []
+        for policy in (eager, compiled):
+            torch.manual_seed(7)
+            with torch.inference_mode():
+                out.append(policy.sampler.sample(obs, use_cache=use_cache))
+        (a1, t1), (a2, t2) = out
+        torch.testing.assert_close(a2, a1, rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(t2, t1, rtol=1e-4, atol=1e-4)

@@ -131,6 +131,15 @@ class ActionChunkEncoder(nn.Module):
     def forward(self, x: torch.Tensor, time_emb: torch.Tensor) -> torch.Tensor:
         return self.proj(x) + time_emb[:, None] + self.pos[:, : x.shape[1]]
 
+    def pooled(self, x: torch.Tensor, time_emb: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """``sum_k weights[:, k] * forward(x, time_emb)[:, k]`` -> ``[B, W_e]``, for step weights
+        ``[B, K]`` that sum to 1 (or all 0: then zeros), computed on the pooled chunk: the encoder
+        is affine per step, so pooling commutes with it (one projected token instead of ``K``)."""
+        mass = weights.sum(1, keepdim=True)  # [B, 1]: 1, or 0 for an all-padded chunk
+        x_bar = torch.einsum("bk,bkd->bd", weights, x)  # [B, 200]
+        pos_bar = weights @ self.pos[0, : x.shape[1]].to(weights.dtype)  # [B, W_e]
+        return (self.proj(x_bar) + time_emb) * mass + pos_bar
+
 
 class TactileChunkEncoder(nn.Module):
     """Noisy tactile chunk ``[B, K, hands, 351]`` (flow space), flow-time embedding ``[B, W_e]``,
@@ -143,3 +152,14 @@ class TactileChunkEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor, time_emb: torch.Tensor, available: torch.Tensor) -> torch.Tensor:
         return self.frames(x, available) + time_emb[:, None] + self.pos[:, : x.shape[1]]
+
+    def pooled(self, x: torch.Tensor, time_emb: torch.Tensor, available: torch.Tensor,
+               weights: torch.Tensor) -> torch.Tensor:
+        """Like :meth:`ActionChunkEncoder.pooled`: the ``weights [B, K]``-pooled embedding
+        ``[B, W_e]`` of the chunk ``x [B, K, hands, 351]``, from one pooled frame (availability
+        is constant over the chunk, so the frame encoder is affine in ``x``)."""
+        mass = weights.sum(1, keepdim=True)  # [B, 1]: 1, or 0 for an all-padded chunk
+        x_bar = torch.einsum("bk,bkhn->bhn", weights, x)[:, None]  # [B, 1, hands, 351]
+        frame = self.frames(x_bar, available)[:, 0]  # [B, W_e]
+        pos_bar = weights @ self.pos[0, : x.shape[1]].to(weights.dtype)  # [B, W_e]
+        return (frame + time_emb) * mass + pos_bar

@@ -65,14 +65,37 @@ class TTPExperts(nn.Module):
             if mpg else None
         )
 
-    def embed(self, x_act: torch.Tensor, tau_act: torch.Tensor, x_tac: torch.Tensor | None,
-              tau_tac: torch.Tensor | None, tactile_available: torch.Tensor) -> torch.Tensor:
-        """Answer tokens ``[E, B, K, W_e]`` from the noisy chunks and their flow times ``[B]``."""
+    def time_embeddings(self, tau_act: torch.Tensor, tau_tac: torch.Tensor | None, *,
+                        anchor: bool) -> tuple[torch.Tensor, ...]:
+        """Flow-time embeddings ``[B, W_e]`` of ``tau_act``, ``tau_tac`` (tactile expert only) and,
+        with ``anchor=True``, of ``t = 1`` (MPG's noise-free anchors), from ONE MLP call.
+
+        A forward needs each of them in two places (the answer encoders and the velocity heads'
+        skips, see :meth:`decode`); computing them once keeps a denoising step to one time MLP.
+        Returns ``(t_act, t_tac | None, t_one | None)``.
+        """
+        b = tau_act.shape[0]
+        taus = [tau_act]
+        if self.tactile_expert:
+            if tau_tac is None:
+                raise ValueError("the tactile expert needs the tactile flow time")
+            taus.append(tau_tac)
+        if anchor:
+            taus.append(torch.ones_like(tau_act))
+        emb = list(self.time(torch.cat(taus)).split(b))  # [B, W_e] each
+        t_act = emb.pop(0)
+        t_tac = emb.pop(0) if self.tactile_expert else None
+        return t_act, t_tac, (emb.pop(0) if anchor else None)
+
+    def embed(self, x_act: torch.Tensor, x_tac: torch.Tensor | None,
+              tactile_available: torch.Tensor, times: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """Answer tokens ``[E, B, K, W_e]`` from the noisy chunks and their time embeddings
+        (:meth:`time_embeddings`)."""
+        t_act, t_tac = times[0], times[1]
         if not self.tactile_expert:
-            return self.action_in(x_act, self.time(tau_act))[None]  # [1, B, K, W_e]
-        if x_tac is None or tau_tac is None:
-            raise ValueError("the tactile expert needs the noisy tactile chunk and its flow time")
-        t_act, t_tac = self.time(torch.cat([tau_act, tau_tac])).chunk(2)  # [B, W_e] each
+            return self.action_in(x_act, t_act)[None]  # [1, B, K, W_e]
+        if x_tac is None:
+            raise ValueError("the tactile expert needs the noisy tactile chunk")
         tokens = [self.action_in(x_act, t_act), self.tactile_in(x_tac, t_tac, tactile_available)]
         return torch.stack(tokens, 0)  # [E, B, K, W_e]
 
@@ -84,28 +107,36 @@ class TTPExperts(nn.Module):
         return (~is_pad).repeat(1, self.num_experts)
 
     def anchors(self, x1_act: torch.Tensor, x1_tac: torch.Tensor | None,
-                tactile_available: torch.Tensor, is_pad: torch.Tensor | None) -> list[torch.Tensor]:
-        """Noise-free anchors: the clean chunks embedded at flow time 1, mean-pooled over the
-        unpadded steps; a list of ``[B, W_e]`` (action, then tactile)."""
-        b = x1_act.shape[0]
-        t1 = self.time(torch.ones(b, dtype=x1_act.dtype, device=x1_act.device))  # [B, W_e]
-        z = [self.action_in(x1_act, t1)]  # [B, K, W_e]
-        if self.tactile_expert:
-            z.append(self.tactile_in(x1_tac, t1, tactile_available))
+                tactile_available: torch.Tensor, is_pad: torch.Tensor | None,
+                t_one: torch.Tensor) -> list[torch.Tensor]:
+        """Noise-free anchors: the clean chunks embedded at flow time 1 (``t_one [B, W_e]``),
+        mean-pooled over the unpadded steps; a list of ``[B, W_e]`` (action, then tactile).
+
+        The chunk encoders are affine per step, so the pooled embedding is computed as the
+        embedding of the pooled chunk (one token instead of ``K``; see
+        :meth:`~ttp_rl.modules.encoders.ActionChunkEncoder.pooled`).
+        """
+        b, k = x1_act.shape[:2]
         if is_pad is None:
-            return [t.mean(1) for t in z]
-        w = (~is_pad).to(z[0].dtype)[..., None]  # [B, K, 1]
-        return [(t * w).sum(1) / w.sum(1).clamp_min(1.0) for t in z]
+            weights = x1_act.new_full((b, k), 1.0 / k)  # [B, K]
+        else:
+            w = (~is_pad).to(x1_act.dtype)  # [B, K]
+            weights = w / w.sum(1, keepdim=True).clamp_min(1.0)  # all-padded rows: all zeros
+        z = [self.action_in.pooled(x1_act, t_one, weights)]
+        if self.tactile_expert:
+            z.append(self.tactile_in.pooled(x1_tac, t_one, tactile_available, weights))
+        return z
 
     def decode(self, xa: torch.Tensor, answer_mask: torch.Tensor,
                anchors: list[torch.Tensor] | None, directions: torch.Tensor | None, *,
-               x_act: torch.Tensor, tau_act: torch.Tensor, x_tac: torch.Tensor | None = None,
-               tau_tac: torch.Tensor | None = None):
+               x_act: torch.Tensor, times: tuple[torch.Tensor, ...],
+               x_tac: torch.Tensor | None = None):
         """Final norm, MPG and the velocity heads.
 
         Each head is ``v = W h + a(tau) * x_tau``: a linear read-out of the expert's token plus a
         skip from the noisy input ``x_tau`` itself, scaled per sample by a learned scalar function
-        of the flow time (``a = Linear(time_embedding(tau))``, zero at initialisation). The ideal
+        of the flow time (``a = Linear(time_embedding(tau))``, zero at initialisation; ``times``
+        from :meth:`time_embeddings`). The ideal
         field ``v* = (E[x1 | x_tau] - x_tau) / (1 - tau)`` has a part that is the identity on
         ``x_tau``; without the skip a narrow expert (tiny: 192 wide) would have to carry all
         ``hands x 351`` noisy taxels (and the 200 action dims) of a step through one token to
@@ -122,14 +153,12 @@ class TTPExperts(nn.Module):
             flat = h.permute(1, 0, 2, 3).reshape(b, e * k, w)  # [B, E K, W_e]
             flat, gate = self.mpg(flat, anchors, answer_mask, directions)
             h = flat.view(b, e, k, w).permute(1, 0, 2, 3)  # [E, B, K, W_e]
-        taus = tau_act if not self.tactile_expert else torch.cat([tau_act, tau_tac])
-        skips = self.time(taus).chunk(self.num_experts)  # [B, W_e] each
-        a_act = self.action_skip(skips[0]).to(h.dtype)  # [B, 1]
+        a_act = self.action_skip(times[0]).to(h.dtype)  # [B, 1]
         v_act = self.action_out(h[0]) + a_act[:, :, None] * x_act  # [B, K, 200]
         v_tac = None
         if self.tactile_expert:
             b, k = h.shape[1:3]
-            a_tac = self.tactile_skip(skips[1]).to(h.dtype)[:, :, None, None]  # [B, 1, 1, 1]
+            a_tac = self.tactile_skip(times[1]).to(h.dtype)[:, :, None, None]  # [B, 1, 1, 1]
             v_tac = self.tactile_out(h[1]).view(b, k, self.num_hands, self.num_taxels)
             v_tac = v_tac + a_tac * x_tac  # [B, K, hands, 351]
         return v_act, v_tac, gate

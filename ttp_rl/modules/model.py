@@ -99,12 +99,12 @@ class TTPModel(nn.Module):
             kv.append((kbuf, vbuf))
         return QueryContext(tuple(kv), ctx.mask, n)
 
-    def _anchors(self, anchor_act, anchor_tac, x_act, x_tac, available, is_pad):
+    def _anchors(self, anchor_act, anchor_tac, x_act, x_tac, available, is_pad, t_one):
         if not self.mpg:
             return None
         anchor_act = x_act if anchor_act is None else anchor_act
         anchor_tac = x_tac if anchor_tac is None else anchor_tac
-        return self.experts.anchors(anchor_act, anchor_tac, available, is_pad)
+        return self.experts.anchors(anchor_act, anchor_tac, available, is_pad, t_one)
 
     def velocity(self, ctx: QueryContext, x_act: torch.Tensor, tau_act: torch.Tensor,
                  x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None,
@@ -128,7 +128,8 @@ class TTPModel(nn.Module):
             ``(v_act [B, K, 200], v_tac [B, K, hands, 351] | None, gate [B] | None)``.
         """
         ex = self.experts
-        xa = ex.embed(x_act, tau_act, x_tac, tau_tac, tactile_available)  # [E, B, K, W_e]
+        times = ex.time_embeddings(tau_act, tau_tac, anchor=self.mpg)  # ([B, W_e], ...)
+        xa = ex.embed(x_act, x_tac, tactile_available, times)  # [E, B, K, W_e]
         amask = ex.answer_mask(is_pad, xa.shape[1], xa.shape[2], xa.device)  # [B, E K]
         key_mask = torch.cat([ctx.mask, amask], dim=1)  # [B, N_q + E K]
         write_at = None
@@ -139,9 +140,9 @@ class TTPModel(nn.Module):
             write_at = ctx.mask.shape[1]
         for block, (k, v) in zip(ex.blocks, ctx.kv, strict=True):
             xa = block(xa, k, v, key_mask, write_at=write_at)
-        anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, tactile_available, is_pad)
-        return ex.decode(xa, amask, anchors, directions, x_act=x_act, tau_act=tau_act, x_tac=x_tac,
-                         tau_tac=tau_tac)
+        anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, tactile_available, is_pad,
+                                times[2])
+        return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac)
 
     def velocity_packed(self, obs: Observation, x_act: torch.Tensor, tau_act: torch.Tensor,
                         x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None, *,
@@ -159,14 +160,15 @@ class TTPModel(nn.Module):
         ex = self.experts
         extra, extra_mask = self._extra(obs)
         xq, qmask = self.understanding.embed(obs.images, obs.tokens, obs.tokens_mask, extra, extra_mask)
-        xa = ex.embed(x_act, tau_act, x_tac, tau_tac, obs.tactile_available)  # [E, B, K, W_e]
+        times = ex.time_embeddings(tau_act, tau_tac, anchor=self.mpg)  # ([B, W_e], ...)
+        xa = ex.embed(x_act, x_tac, obs.tactile_available, times)  # [E, B, K, W_e]
         amask = ex.answer_mask(is_pad, xa.shape[1], xa.shape[2], xa.device)
         mask = packed_mask(qmask, amask)  # [B, N, N]
         for qblock, eblock in zip(self.understanding.blocks, ex.blocks, strict=True):
             xq, xa = packed_attention(qblock, eblock, xq, xa, mask)
-        anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, obs.tactile_available, is_pad)
-        return ex.decode(xa, amask, anchors, directions, x_act=x_act, tau_act=tau_act, x_tac=x_tac,
-                         tau_tac=tau_tac)
+        anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, obs.tactile_available,
+                                is_pad, times[2])
+        return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac)
 
     def forward(self, obs: Observation, x_act: torch.Tensor, tau_act: torch.Tensor,
                 x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None, **kwargs):

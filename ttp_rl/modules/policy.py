@@ -219,7 +219,8 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
                     num_steps: int | None = None, embodiment: str | None = None,
                     native_action_key: NestedKey = ACTION_KEY, check_finite: bool = True,
                     model: TTPModel | None = None,
-                    key_map: Mapping[NestedKey, NestedKey] | None = None) -> TTPPolicy:
+                    key_map: Mapping[NestedKey, NestedKey] | None = None,
+                    compiled: bool = False) -> TTPPolicy:
     """Build the TTP policy.
 
     Args:
@@ -239,6 +240,8 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
             policy and its velocity module read and write (e.g. an env's image key). The
             modules' ``in_keys`` / ``out_keys`` then show the renamed keys; pair it with
             :meth:`FlowMatchingLoss.set_keys` for the loss's own keys.
+        compiled: ``torch.compile`` the sampler's query encoder and per-step velocity (see
+            :class:`~ttp_rl.modules.sampler.FlowSampler`; the first chunk pays the compilation).
     """
     model = build_model(config) if model is None else model
     kmap = dict(key_map or {})
@@ -273,7 +276,7 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
 
     sampler = FlowSampler(model=model, num_steps=num_steps or c.num_denoise_steps,
                           use_cache=use_cache, chunk=c.chunk, action_dim=ACTION_DIM,
-                          num_hands=h, num_taxels=n)
+                          num_hands=h, num_taxels=n, compiled=compiled)
     sample_out = [rk(ACTION_SAMPLE_KEY)] + ([rk(TACTILE_SAMPLE_KEY)] if c.tactile_expert else [])
     head = _SampleHead(sampler, obs_specs, check_finite=check_finite)
     modules = [*pre, RequireKeys(obs_specs),

@@ -9,6 +9,10 @@
 - ``use_cache=False`` (Being-H0.5's schedule): every step runs the packed ``[S_Q; S_A]``
   sequence. It gives the same chunk within float tolerance, at several times the cost.
 
+``compiled=True`` runs the query encoder and each denoising step's velocity through
+``torch.compile`` (once per schedule and input shape, on first use): a cached step is a few small
+matmuls, so on a CPU much of its eager time is per-op overhead, which compilation fuses away.
+
 MPG anchors at inference (no clean ``x1`` exists): the clean-chunk estimate of the previous step,
 ``x1_hat = x_t + (1 - t) v_t``; at the first step, the noise itself. The random directions of the
 sliced Wasserstein distance are drawn once per chunk and kept for all steps.
@@ -59,6 +63,8 @@ class FlowSampler(nn.Module):
     Keyword Args:
         model: the velocity model. num_steps: Euler steps ``N``. use_cache: see module docstring.
         chunk, action_dim, num_hands, num_taxels: output shapes.
+        compiled: ``torch.compile`` the query encoder and the per-step velocity (see the module
+            docstring).
 
     Forward args: the :class:`Observation` fields (flat batch ``B``), then optional ``noise_act
     [B, K, 200]`` and ``noise_tac [B, K, hands, 351]`` (drawn if omitted).
@@ -70,10 +76,13 @@ class FlowSampler(nn.Module):
     """
 
     def __init__(self, *, model: TTPModel, num_steps: int, use_cache: bool = True, chunk: int,
-                 action_dim: int, num_hands: int, num_taxels: int) -> None:
+                 action_dim: int, num_hands: int, num_taxels: int,
+                 compiled: bool = False) -> None:
         super().__init__()
         self.model = model
         self.num_steps, self.use_cache = num_steps, use_cache
+        self.compiled = compiled
+        self._compiled: dict[str, Callable] = {}
         self.chunk, self.action_dim = chunk, action_dim
         self.num_hands, self.num_taxels = num_hands, num_taxels
 
@@ -83,6 +92,15 @@ class FlowSampler(nn.Module):
         obs = Observation(images, tokens, tokens_mask, state, state_mask, tactile_history,
                           history_is_pad, tactile_available)
         return self.sample(obs, noise_act=noise_act, noise_tac=noise_tac)
+
+    def _fn(self, name: str) -> Callable:
+        """The model's ``encode_query`` / ``velocity`` / ``velocity_packed``, compiled if asked."""
+        fn = getattr(self.model, name)
+        if not self.compiled:
+            return fn
+        if name not in self._compiled:
+            self._compiled[name] = torch.compile(fn, dynamic=False)
+        return self._compiled[name]
 
     def sample(self, obs: Observation, *, noise_act: torch.Tensor | None = None,
                noise_tac: torch.Tensor | None = None, use_cache: bool | None = None,
@@ -106,17 +124,20 @@ class FlowSampler(nn.Module):
             gate = model.experts.mpg
             directions = random_directions(gate.num_projections, gate.dim, device=device, dtype=dtype)
         # in-place KV buffers when no autograd graph is being recorded, else plain concatenation
-        ctx = model.encode_query(obs, reserve=not torch.is_grad_enabled()) if use_cache else None
+        ctx = None
+        if use_cache:
+            ctx = self._fn("encode_query")(obs, reserve=not torch.is_grad_enabled())
         anchors: list = [noise_act, noise_tac]
+        velocity_fn = self._fn("velocity" if use_cache else "velocity_packed")
 
         def velocity(x, t, step):
             tau = torch.full((b,), t, dtype=dtype, device=device)
             kwargs = dict(anchor_act=anchors[0], anchor_tac=anchors[1], directions=directions)
             if use_cache:
-                v_act, v_tac, _ = model.velocity(ctx, x[0], tau, x[1], tau, obs.tactile_available,
-                                                 **kwargs)
+                v_act, v_tac, _ = velocity_fn(ctx, x[0], tau, x[1], tau, obs.tactile_available,
+                                              **kwargs)
             else:
-                v_act, v_tac, _ = model.velocity_packed(obs, x[0], tau, x[1], tau, **kwargs)
+                v_act, v_tac, _ = velocity_fn(obs, x[0], tau, x[1], tau, **kwargs)
             # the next step's MPG anchors: this step's clean estimate x1_hat = x_t + (1 - t) v
             anchors[0] = x[0] + (1.0 - t) * v_act
             if v_tac is not None:
