@@ -216,7 +216,8 @@ def _model_config(cfg: DictConfig):
 
     m = cfg.model
     return get_config(m.preset, mpg=bool(cfg.tactile), tactile_expert=bool(cfg.tactile),
-                      num_denoise_steps=m.num_denoise_steps, max_text_len=m.max_text_len,
+                      tactile_residual=m.tactile_residual, num_denoise_steps=m.num_denoise_steps,
+                      max_text_len=m.max_text_len,
                       time_distribution=m.time_distribution, understanding=m.understanding,
                       vlm_path=m.vlm_path, chunk=cfg.data.chunk, history=cfg.data.history)
 

@@ -64,7 +64,9 @@ def _model_config(cfg: DictConfig):
 
     m = cfg.model
     sizes = {k: m[k] for k in ("width", "expert_width", "depth") if m[k] is not None}
+    # a checkpoint written before tactile_residual existed trained the paper's absolute form
     return get_config(m.preset, **sizes, mpg=m.mpg, tactile_expert=m.tactile_expert,
+                      tactile_residual=m.get("tactile_residual", False),
                       num_denoise_steps=m.num_denoise_steps, max_text_len=m.max_text_len,
                       time_distribution=m.time_distribution,
                       understanding=m.understanding, vlm_path=m.vlm_path, chunk=cfg.data.chunk,

@@ -34,6 +34,7 @@ model:                 # used as is for init=none; with a checkpoint its archite
   num_denoise_steps: 10
   max_text_len: 64
   time_distribution: beta
+  tactile_residual: true  # touch predicted relative to the last reading (see pretrain_bc.yaml)
   understanding: builtin
   vlm_path: null
 

@@ -14,6 +14,9 @@ model:
   depth: null          # override the number of layers
   mpg: true            # false: the paper's "w/o MPG" ablation
   tactile_expert: true # false: the paper's "w/o tac-pred" ablation
+  # true: the tactile flow predicts the change from the last reading (like delta_actions for the
+  # action chunk; ttp_rl/objectives/flow_matching.py); false: the paper's absolute readings
+  tactile_residual: true
   num_denoise_steps: 10
   max_text_len: 64     # byte-level instruction tokens (the default dataset's longest is ~55)
   time_distribution: beta  # beta (Being-H0.5's schedule) | uniform

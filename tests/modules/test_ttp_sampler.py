@@ -50,8 +50,9 @@ def test_cached_and_uncached_sampling_agree(micro_factory, changes):
         assert t1 is None and t2 is None
 
 
-def test_sampler_integrates_the_model_velocity(micro_factory):
-    cfg = micro_factory(mpg=False)
+@pytest.mark.parametrize("residual", [True, False])
+def test_sampler_integrates_the_model_velocity(micro_factory, residual):
+    cfg = micro_factory(mpg=False, tactile_residual=residual)
     torch.manual_seed(0)
     policy = make_ttp_policy(cfg, tokenize=False)
     td = make_fake_batch(cfg, 2, targets=False)
@@ -63,23 +64,32 @@ def test_sampler_integrates_the_model_velocity(micro_factory):
         tau = torch.zeros(2)
         v_act, v_tac, _ = model(obs, noise_act, tau, noise_tac, tau)
     torch.testing.assert_close(a, noise_act + v_act)
-    torch.testing.assert_close(t, tactile_from_flow(noise_tac + v_tac))
+    y = noise_tac + v_tac  # flow space
+    last = obs.tactile_history[:, -1]  # o_t [B, hands, 351]
+    torch.testing.assert_close(t, last[:, None] + y / 2 if residual else (y + 1) / 2)
 
 
 def test_tactile_units_round_trip():
-    x = torch.rand(5, 2, 351)
+    x, ref = torch.rand(3, 5, 2, 351), torch.rand(3, 2, 351)
     torch.testing.assert_close(tactile_from_flow(tactile_to_flow(x)), x)
+    torch.testing.assert_close(tactile_from_flow(tactile_to_flow(x, ref), ref), x)
     assert tactile_to_flow(torch.tensor([0.0, 1.0])).tolist() == [-1.0, 1.0]
+    # residual: no change is the zero chunk
+    assert tactile_to_flow(ref[:, None].expand_as(x), ref).abs().max() == 0
 
 
-def test_policy_outputs_tactile_in_data_units(micro_factory):
-    cfg = micro_factory()
+@pytest.mark.parametrize("residual", [True, False])
+def test_policy_outputs_tactile_in_data_units(micro_factory, residual):
+    cfg = micro_factory(tactile_residual=residual)
     policy = make_ttp_policy(cfg)
-    out = policy(make_fake_batch(cfg, 2, targets=False))
+    td = make_fake_batch(cfg, 2, targets=False)
+    out = policy(td.clone())
     tac = out.get(keys.TACTILE_SAMPLE_KEY)
-    # an untrained model's samples are noise mapped from flow space: centred on 0.5, not clipped
-    assert tac.mean().sub(0.5).abs() < 0.5
-    assert (tac < 0).any() and (tac > 1).any()
+    assert tac.shape == (2, cfg.chunk, 2, 351)
+    # the tactile head reads out the clean chunk, zero-initialised: an untrained model's last
+    # Euler step lands on "no change" from the last reading (residual) or on 0.5 (flow-space 0)
+    centre = td.get(keys.TACTILE_HISTORY_KEY)[:, -1, None] if residual else torch.full_like(tac, 0.5)
+    torch.testing.assert_close(tac, centre.expand_as(tac), rtol=0, atol=1e-5)
 
 
 def test_in_place_kv_buffers_match_concatenation(micro_factory):

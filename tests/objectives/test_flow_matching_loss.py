@@ -23,15 +23,18 @@ def _batch(b=3, seed=0):
     return td
 
 
-def test_loss_equals_hand_computation_with_injected_noise_and_time():
+@pytest.mark.parametrize("residual", [True, False])
+def test_loss_equals_hand_computation_with_injected_noise_and_time(residual):
     torch.manual_seed(0)
-    policy = make_ttp_policy(CFG)
+    policy = make_ttp_policy(CFG.replace(tactile_residual=residual))
     td = _batch()
     lam_a, lam_t = 0.7, 1.3
 
     x1, x0, tau = (td.get(k) for k in (keys.ACTION_CHUNK_KEY, keys.ACTION_NOISE_KEY,
                                        keys.ACTION_FLOW_TIME_KEY))
-    y1 = tactile_to_flow(td.get(keys.TACTILE_CHUNK_KEY))
+    o = td.get(keys.TACTILE_CHUNK_KEY)  # [B, K, hands, 351] in [0, 1]
+    last = td.get(keys.TACTILE_HISTORY_KEY)[:, -1]  # o_t, [B, hands, 351]
+    y1 = 2 * (o - last[:, None]) if residual else 2 * o - 1
     y0, sig = td.get(keys.TACTILE_NOISE_KEY), td.get(keys.TACTILE_FLOW_TIME_KEY)
     hand = td.clone()
     hand.set(keys.ACTION_NOISY_KEY, (1 - tau[:, None, None]) * x0 + tau[:, None, None] * x1)
@@ -46,7 +49,9 @@ def test_loss_equals_hand_computation_with_injected_noise_and_time():
     mse_a = ((v - (x1 - x0)) ** 2)[m_act].mean()
     mse_t = ((w - (y1 - y0)) ** 2)[m_tac].mean()
     torch.manual_seed(0)  # the same MPG directions inside the loss's velocity call
-    out = FlowMatchingLoss(policy, lambda_act=lam_a, lambda_tac=lam_t)(td.clone())
+    loss = FlowMatchingLoss(policy, lambda_act=lam_a, lambda_tac=lam_t)
+    assert loss.tactile_residual == residual  # read from the policy's velocity module
+    out = loss(td.clone())
     torch.testing.assert_close(out["loss_action"], lam_a * mse_a)
     torch.testing.assert_close(out["loss_tactile"], lam_t * mse_t)
     torch.testing.assert_close(out["mse_action"], mse_a)

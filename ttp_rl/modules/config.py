@@ -47,6 +47,10 @@ class TTPConfig:
         history: tactile history length ``L``.
         tactile_expert: build the tactile expert and predict future touch (``False`` is the paper's
             "w/o tac-pred" ablation).
+        tactile_residual: the tactile flow runs on the change from the last observed reading,
+            ``2 (O^+ - o_t)``, instead of the paper's ``2 O^+ - 1`` (ttp_rl's default, like
+            openpi's relative actions; see :mod:`ttp_rl.objectives.flow_matching`). The policy's
+            predicted touch is in data units either way.
         mpg: apply Tactile-Action Manifold-Preserving Gating (``False`` is "w/o MPG").
         mpg_lambda / mpg_tau / mpg_projections / mpg_dim: lambda, tau_g, the number ``M`` of random
             unit directions of the sliced Wasserstein distance, and the size of the shared
@@ -75,6 +79,7 @@ class TTPConfig:
     chunk: int = 32
     history: int = 4
     tactile_expert: bool = True
+    tactile_residual: bool = True
     mpg: bool = True
     mpg_lambda: float = 0.1
     mpg_tau: float = 1.0

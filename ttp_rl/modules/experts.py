@@ -52,8 +52,8 @@ class TTPExperts(nn.Module):
         if tactile_expert:
             self.tactile_in = TactileChunkEncoder(width=width, chunk=chunk, num_hands=num_hands,
                                                   num_taxels=num_taxels)
-            self.tactile_out = nn.Linear(width, num_hands * num_taxels)
-            self.tactile_skip = _zero_linear(width, 1)
+            # reads out the clean chunk x1 (see decode); zero = "no change" for residual touch
+            self.tactile_out = _zero_linear(width, num_hands * num_taxels)
         self.blocks = nn.ModuleList(
             ExpertBlock(self.num_experts, width, heads, kv_heads, head_dim, mlp_hidden)
             for _ in range(depth)
@@ -130,17 +130,23 @@ class TTPExperts(nn.Module):
     def decode(self, xa: torch.Tensor, answer_mask: torch.Tensor,
                anchors: list[torch.Tensor] | None, directions: torch.Tensor | None, *,
                x_act: torch.Tensor, times: tuple[torch.Tensor, ...],
-               x_tac: torch.Tensor | None = None):
-        """Final norm, MPG and the velocity heads.
+               x_tac: torch.Tensor | None = None, tau_tac: torch.Tensor | None = None):
+        """Final norm, MPG and the velocity heads. The paper does not specify the heads; these
+        are ttp_rl's choice. The ideal field is ``v* = (E[x1 | x_tau] - x_tau) / (1 - tau)``,
+        whose part ``-x_tau / (1 - tau)`` is the identity on the noisy input: a narrow expert
+        (tiny: 192 wide) cannot carry all ``hands x 351`` noisy taxels (or the 200 action dims)
+        of a step through one token to reproduce it, so both heads take ``x_tau`` directly.
 
-        Each head is ``v = W h + a(tau) * x_tau``: a linear read-out of the expert's token plus a
-        skip from the noisy input ``x_tau`` itself, scaled per sample by a learned scalar function
-        of the flow time (``a = Linear(time_embedding(tau))``, zero at initialisation; ``times``
-        from :meth:`time_embeddings`). The ideal
-        field ``v* = (E[x1 | x_tau] - x_tau) / (1 - tau)`` has a part that is the identity on
-        ``x_tau``; without the skip a narrow expert (tiny: 192 wide) would have to carry all
-        ``hands x 351`` noisy taxels (and the 200 action dims) of a step through one token to
-        reproduce it. The paper does not specify the heads; this is ttp_rl's choice.
+        - Action: ``v = W h + a(tau) x_tau``, a linear read-out plus a skip from ``x_tau`` scaled
+          per sample by a learned scalar function of the flow time (``a = Linear(time_embedding
+          (tau))``, zero at initialisation; ``times`` from :meth:`time_embeddings`).
+        - Touch: ``v = (x1_hat - x_tau) / max(1 - tau, 0.05)`` with ``x1_hat = W h`` the predicted
+          clean chunk (zero-initialised: for residual touch, "no change"). Tactile readings are
+          nearly binary and mostly persist; a learned skip leaves some of the noise on every
+          taxel (measured: MAE 0.046 on the taxels that do not change, which alone is more than
+          the whole error of repeating the last reading), while this form removes it exactly:
+          the last Euler step from ``t = 1 - 1/N`` lands on ``x1_hat``. The clamp keeps the loss
+          bounded as ``tau -> 1`` (training draws up to 0.999; the sampler stops at ``1 - 1/N``).
 
         Returns ``(v_act [B, K, 200], v_tac [B, K, hands, 351] | None, gate [B] | None)``.
         """
@@ -158,10 +164,16 @@ class TTPExperts(nn.Module):
         v_tac = None
         if self.tactile_expert:
             b, k = h.shape[1:3]
-            a_tac = self.tactile_skip(times[1]).to(h.dtype)[:, :, None, None]  # [B, 1, 1, 1]
-            v_tac = self.tactile_out(h[1]).view(b, k, self.num_hands, self.num_taxels)
-            v_tac = v_tac + a_tac * x_tac  # [B, K, hands, 351]
+            if x_tac is None or tau_tac is None:
+                raise ValueError("the tactile head needs the noisy tactile chunk and its flow time")
+            x1_hat = self.tactile_out(h[1]).view(b, k, self.num_hands, self.num_taxels)
+            remaining = (1.0 - tau_tac).clamp_min(_MIN_REMAINING).to(h.dtype)[:, None, None, None]
+            v_tac = (x1_hat - x_tac) / remaining  # [B, K, hands, 351]
         return v_act, v_tac, gate
+
+
+#: the smallest ``1 - tau`` the tactile head divides by (see :meth:`TTPExperts.decode`)
+_MIN_REMAINING = 0.05
 
 
 def _zero_linear(fan_in: int, fan_out: int) -> nn.Linear:

@@ -49,11 +49,16 @@ class TTPModel(nn.Module):
         experts: :class:`~ttp_rl.modules.experts.TTPExperts`.
         action_dim, history, num_hands, num_taxels: input sizes of the state and history
             encoders (which produce tokens in the understanding width).
+        tactile_residual: the tactile flow space is the change from the last reading (see
+            :mod:`ttp_rl.objectives.flow_matching`); the model's own computation is the same,
+            its users (sampler, loss, velocity module) read this flag.
     """
 
     def __init__(self, *, understanding: nn.Module, experts: TTPExperts, action_dim: int,
-                 history: int, num_hands: int, num_taxels: int) -> None:
+                 history: int, num_hands: int, num_taxels: int,
+                 tactile_residual: bool = False) -> None:
         super().__init__()
+        self.tactile_residual = tactile_residual
         width = understanding.width
         self.understanding = understanding
         self.experts = experts
@@ -142,7 +147,8 @@ class TTPModel(nn.Module):
             xa = block(xa, k, v, key_mask, write_at=write_at)
         anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, tactile_available, is_pad,
                                 times[2])
-        return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac)
+        return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac,
+                         tau_tac=tau_tac)
 
     def velocity_packed(self, obs: Observation, x_act: torch.Tensor, tau_act: torch.Tensor,
                         x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None, *,
@@ -168,7 +174,8 @@ class TTPModel(nn.Module):
             xq, xa = packed_attention(qblock, eblock, xq, xa, mask)
         anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, obs.tactile_available,
                                 is_pad, times[2])
-        return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac)
+        return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac,
+                         tau_tac=tau_tac)
 
     def forward(self, obs: Observation, x_act: torch.Tensor, tau_act: torch.Tensor,
                 x_tac: torch.Tensor | None, tau_tac: torch.Tensor | None, **kwargs):

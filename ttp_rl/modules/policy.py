@@ -95,7 +95,8 @@ def build_model(config: TTPConfig) -> TTPModel:
         num_taxels=NUM_TAXELS, tactile_expert=c.tactile_expert, mpg=c.mpg, mpg_dim=c.mpg_size,
         mpg_projections=c.mpg_projections, mpg_lambda=c.mpg_lambda, mpg_tau=c.mpg_tau)
     return TTPModel(understanding=understanding, experts=experts, action_dim=ACTION_DIM,
-                    history=c.history, num_hands=NUM_HANDS, num_taxels=NUM_TAXELS)
+                    history=c.history, num_hands=NUM_HANDS, num_taxels=NUM_TAXELS,
+                    tactile_residual=c.tactile_residual)
 
 
 def observation_specs(config: TTPConfig) -> list[InputSpec]:
@@ -144,7 +145,9 @@ class _VelocityHead(nn.Module):
         anchor_act = anchor_tac = None
         if self.model.mpg:
             anchor_act = _flat(rest.pop(0), 2)
-            anchor_tac = tactile_to_flow(_flat(rest.pop(0), 3)) if tac else None
+            # the clean chunk in the tactile flow space (residual: relative to o_t [B, hands, 351])
+            ref = obs.tactile_history[:, -1] if self.model.tactile_residual else None
+            anchor_tac = tactile_to_flow(_flat(rest.pop(0), 3), ref) if tac else None
         v_act, v_tac, _ = self.model(obs, x_act, tau_act, x_tac, tau_tac, is_pad=is_pad,
                                      anchor_act=anchor_act, anchor_tac=anchor_tac)
         if tac:
@@ -244,6 +247,9 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
             :class:`~ttp_rl.modules.sampler.FlowSampler`; the first chunk pays the compilation).
     """
     model = build_model(config) if model is None else model
+    if model.tactile_residual != config.tactile_residual:
+        raise ValueError(f"make_ttp_policy: the model's tactile_residual={model.tactile_residual} "
+                         f"differs from the config's {config.tactile_residual}")
     kmap = dict(key_map or {})
 
     def rk(key: NestedKey) -> NestedKey:
@@ -273,6 +279,7 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
     velocity = TensorDictModule(_VelocityHead(model, vel_specs, check_finite=check_finite),
                                 in_keys=[s.key for s in vel_specs], out_keys=vel_out)
     velocity_module = TensorDictSequential(*pre, RequireKeys(vel_specs), velocity)
+    velocity_module.tactile_residual = model.tactile_residual  # read by FlowMatchingLoss
 
     sampler = FlowSampler(model=model, num_steps=num_steps or c.num_denoise_steps,
                           use_cache=use_cache, chunk=c.chunk, action_dim=ACTION_DIM,

@@ -145,4 +145,7 @@ class FlowSampler(nn.Module):
             return [v_act, v_tac]
 
         action, tactile = euler_integrate(velocity, [noise_act, noise_tac], num_steps)
-        return action, (None if tactile is None else tactile_from_flow(tactile))
+        if tactile is None:
+            return action, None
+        ref = obs.tactile_history[:, -1] if model.tactile_residual else None  # o_t [B, hands, 351]
+        return action, tactile_from_flow(tactile, ref)

@@ -10,6 +10,15 @@ Tactile flow space: tactile data lie in [0, 1]; the tactile flow runs on ``x1 = 
 keeps the chunk in data units (``("vla_tactile", "chunk")``) while the noise, the noisy chunk and
 the velocity (``noise`` / ``noisy`` / ``velocity``) are in flow space; the sampler maps its result
 back with :func:`tactile_from_flow`.
+
+Residual touch (``tactile_residual=True``, ttp_rl's default, ``TTPConfig.tactile_residual``): the
+tactile flow runs on the change from the last observed reading ``o_t`` (the tactile history's
+newest frame), ``x1 = 2 (O^+ - o_t)``, the way openpi's DeltaActions makes action chunks relative
+to the state. The paper's ``x1`` is the future readings themselves (``tactile_residual=False``).
+Touch mostly persists over a chunk, and in the residual space "no change" is the all-zeros
+chunk, which the velocity heads' skip alone can produce (:meth:`~ttp_rl.modules.experts.
+TTPExperts.decode`); the experts then only learn the changes. In the absolute space every
+persisting taxel has to be carried through the tactile expert's tokens.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from ttp_rl.keys import (
     TACTILE_AVAILABLE_KEY,
     TACTILE_CHUNK_KEY,
     TACTILE_FLOW_TIME_KEY,
+    TACTILE_HISTORY_KEY,
     TACTILE_NOISE_KEY,
     TACTILE_NOISY_KEY,
     TACTILE_VELOCITY_KEY,
@@ -42,14 +52,20 @@ from ttp_rl.keys import (
 __all__ = ["FlowMatchingLoss", "sample_flow_time", "tactile_to_flow", "tactile_from_flow"]
 
 
-def tactile_to_flow(x: torch.Tensor) -> torch.Tensor:
-    """Tactile data in [0, 1] -> flow space [-1, 1]."""
-    return x * 2.0 - 1.0
+def tactile_to_flow(x: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+    """Tactile data in [0, 1] -> flow space: ``2 x - 1`` in [-1, 1], or with ``reference`` (the
+    last reading ``[*B, hands, 351]``, broadcast over the chunk ``x [*B, K, hands, 351]``) the
+    residual ``2 (x - reference)`` in [-2, 2]."""
+    if reference is None:
+        return x * 2.0 - 1.0
+    return (x - reference.unsqueeze(-3)) * 2.0  # [*B, K, hands, 351]
 
 
-def tactile_from_flow(y: torch.Tensor) -> torch.Tensor:
+def tactile_from_flow(y: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
     """Flow space -> tactile data units (inverse of :func:`tactile_to_flow`, not clipped)."""
-    return (y + 1.0) * 0.5
+    if reference is None:
+        return (y + 1.0) * 0.5
+    return reference.unsqueeze(-3) + y * 0.5  # [*B, K, hands, 351]
 
 
 def sample_flow_time(shape, *, distribution: Literal["beta", "uniform"] = "beta", device=None,
@@ -93,6 +109,10 @@ class FlowMatchingLoss(LossModule):
         predict_tactile: include the tactile term; ``None`` = whether the network writes the
             tactile velocity (``False`` for the "w/o tac-pred" ablation, where no ``loss_tactile``
             is returned).
+        tactile_residual: run the tactile flow on the change from the last reading (see the
+            module docstring); ``None`` = the network's ``tactile_residual`` attribute (which
+            :func:`~ttp_rl.modules.make_ttp_policy` sets from ``TTPConfig.tactile_residual``),
+            else ``False`` (the paper's absolute form).
         reduction: ``"mean"`` (masked mean), ``"sum"`` or ``"none"``.
 
     Returns (forward): a TensorDict with ``loss_action`` (and ``loss_tactile``), weighted, plus
@@ -125,6 +145,8 @@ class FlowMatchingLoss(LossModule):
             tactile_available: bool ``[*B, hands]``.
             tactile_noise, tactile_flow_time, tactile_noisy, tactile_velocity: as for the action,
                 in tactile flow space.
+            tactile_history: the strided history ``[*B, L, hands, 351]``; its newest frame
+                ``o_t`` is the reference of residual touch.
         """
 
         action: NestedKey = ACTION_CHUNK_KEY
@@ -140,19 +162,24 @@ class FlowMatchingLoss(LossModule):
         tactile_flow_time: NestedKey = TACTILE_FLOW_TIME_KEY
         tactile_noisy: NestedKey = TACTILE_NOISY_KEY
         tactile_velocity: NestedKey = TACTILE_VELOCITY_KEY
+        tactile_history: NestedKey = TACTILE_HISTORY_KEY
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
 
     def __init__(self, velocity_network: TensorDictModuleBase, *, lambda_act: float = 1.0,
                  lambda_tac: float = 1.0, time_distribution: Literal["beta", "uniform"] = "beta",
-                 predict_tactile: bool | None = None, reduction: str = "mean") -> None:
+                 predict_tactile: bool | None = None, tactile_residual: bool | None = None,
+                 reduction: str = "mean") -> None:
         super().__init__()
         net = getattr(velocity_network, "velocity_module", velocity_network)
         self.velocity_network = net
         if predict_tactile is None:
             predict_tactile = TACTILE_VELOCITY_KEY in net.out_keys
         self.predict_tactile = predict_tactile
+        if tactile_residual is None:  # make_ttp_policy's networks say; others: the paper's form
+            tactile_residual = getattr(net, "tactile_residual", False)
+        self.tactile_residual = bool(tactile_residual)
         self.lambda_act, self.lambda_tac = lambda_act, lambda_tac
         if time_distribution not in ("beta", "uniform"):
             raise ValueError(f"unknown time_distribution {time_distribution!r}")
@@ -172,6 +199,8 @@ class FlowMatchingLoss(LossModule):
         keys = [tk.action, tk.action_mask, tk.action_is_pad]
         if self.predict_tactile:
             keys += [tk.tactile, tk.tactile_available]
+            if self.tactile_residual:
+                keys.append(tk.tactile_history)
         produced = {tk.action_noise, tk.action_flow_time, tk.action_noisy, tk.tactile_noise,
                     tk.tactile_flow_time, tk.tactile_noisy}
         keys += [k for k in self.velocity_network.in_keys if k not in produced]
@@ -235,7 +264,12 @@ class FlowMatchingLoss(LossModule):
         td.set(tk.action_flow_time, tau)
         td.set(tk.action_noisy, x_tau)
         if self.predict_tactile:
-            x1_tac = tactile_to_flow(self._get(td, tk.tactile, "the tactile chunk [*B, K, hands, 351]"))
+            reference = None
+            if self.tactile_residual:  # the newest history frame o_t, [*B, hands, 351]
+                reference = self._get(td, tk.tactile_history,
+                                      "the tactile history [*B, L, hands, 351]")[..., -1, :, :]
+            x1_tac = tactile_to_flow(
+                self._get(td, tk.tactile, "the tactile chunk [*B, K, hands, 351]"), reference)
             if x1_tac.shape[: nb + 1] != x1_act.shape[: nb + 1]:
                 raise ValueError(
                     f"key {tk.tactile!r}: chunk shape {list(x1_tac.shape)} does not match "
