@@ -9,8 +9,8 @@ velocity of both schedules through ``torch.compile``). The schedules are timed i
 object: ``steps``, ``ms_cached``, ``ms_uncached``, ``speedup`` (uncached / cached),
 ``flops_ratio`` (uncached / cached FLOPs), ``efficiency`` (speedup / flops_ratio),
 ``ms_one_forward`` (one training-style forward: encode the query + one velocity) for the
-headline mode (``mode``: compiled, or eager with ``--no-compile``), the same figures for eager
-under ``eager``, the token counts and the FLOPs.
+sampler's default, eager mode; the same figures compiled under ``compiled`` (unless
+``--no-compile``); the token counts and the FLOPs.
 
 OpenMP's wait policy is left to the environment (recorded as ``omp_wait_policy``). On a busy
 machine ``OMP_WAIT_POLICY=PASSIVE`` keeps spinning threads from stealing each other's cores, but
@@ -125,17 +125,16 @@ def main() -> None:
     for name, m in modes.items():
         m["efficiency"] = round(m["speedup"] / ratio, 3)
         print(json.dumps({"mode": name, **m}))
-    mode = "compiled" if args.compile else "eager"
     result = {
         "config": "tiny", "batch": 1, "dtype": args.dtype, "threads": args.threads,
-        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default"), "mode": mode,
-        "steps": sampler.num_steps, **modes[mode], "flops_ratio": round(ratio, 3),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default"), "mode": "eager",
+        "steps": sampler.num_steps, **modes["eager"], "flops_ratio": round(ratio, 3),
         "gflops_cached": round(flops_c / 1e9, 3), "gflops_uncached": round(flops_u / 1e9, 3),
         "query_tokens": cfg.num_query_tokens, "answer_tokens": cfg.num_answer_tokens,
         "image_tokens": cfg.num_image_tokens, "repeats": repeats,
     }
     if args.compile:
-        result["eager"] = modes["eager"]
+        result["compiled"] = modes["compiled"]
     print(json.dumps(result))
 
 

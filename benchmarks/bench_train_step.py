@@ -1,4 +1,3 @@
-# ruff: noqa: E402  (OMP_WAIT_POLICY must be set before torch loads OpenMP)
 """Training-step throughput of a TTP config (tiny by default), fp32 vs. bf16 autocast.
 
 One step = FlowMatchingLoss forward + backward + AdamW update (``fused=True``: 3.6x faster
@@ -9,7 +8,8 @@ median step time. ``matmul_gflops`` is a plain matmul at the model's own shapes
 measured in the same run in the same dtype, interleaved with the training steps so that load
 from other processes hits both alike; ``mfu = achieved / matmul``. By default the model's forward
 is compiled with ``torch.compile`` (about 1.4x faster in bf16 here; ``--no-compile`` runs eagerly;
-compilation takes a minute or two per precision). The LAST line
+compilation takes a minute or two per precision). OpenMP's wait policy is left to the
+environment (recorded as ``omp_wait_policy``; see ``bench_sampling.py``). The LAST line
 printed is one JSON object (per-dtype records are printed before it).
 
     python benchmarks/bench_train_step.py [--quick] [--batch 16] [--no-compile] [--threads 2]
@@ -23,10 +23,6 @@ import json
 import os
 import statistics
 import time
-
-# On a shared machine, OpenMP threads that spin while waiting steal the cores from each other
-# (measured here: 2-thread batch-1 sampling 5x slower under load); PASSIVE makes them sleep.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch
 from _flops import attention_flops  # benchmarks/_flops.py (the script's folder is on sys.path)
@@ -128,6 +124,7 @@ def main() -> None:
         print(json.dumps(records[name]))
     summary = {
         "config": args.config, "threads": args.threads, "batch": args.batch, "steps": steps,
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default"),
         "samples_per_s": {k: r["samples_per_s"] for k, r in records.items()},
         "achieved_gflops": {k: r["achieved_gflops"] for k, r in records.items()},
         "matmul_gflops": {k: r["matmul_gflops"] for k, r in records.items()},
