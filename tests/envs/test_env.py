@@ -199,3 +199,67 @@ def test_step_mdp_falls_back_on_a_foreign_layout(env):
     out = env._step_mdp(stepped)
     assert torch.equal(out["observation", "extra"], torch.zeros(2))
     assert torch.equal(out[keys.STATE_KEY], stepped["next", keys.STATE_KEY])
+
+
+def test_fast_step_matches_torchrl_step(env):
+    """ManiSkillTactileEnv.step (its common case done directly) = TorchRL's EnvBase.step, on
+    the same ``_step`` output."""
+    from torchrl.envs import EnvBase
+
+    env.set_seed(3)
+    td = env.reset()
+    action = _hold_action(env)
+    action[0] = 5.0  # clipped and counted
+    nxt = env._step(td.clone().set(keys.ACTION_KEY, action))
+    env.__dict__["_step"] = lambda _: nxt.clone()  # the same output for both
+    try:
+        fast = env.step(td.clone().set(keys.ACTION_KEY, action))
+        ref = EnvBase.step(env, td.clone().set(keys.ACTION_KEY, action))
+    finally:
+        del env.__dict__["_step"]
+    got, want = _leaves(fast), _leaves(ref)
+    assert got.keys() == want.keys()
+    for k, v in got.items():
+        if isinstance(v, torch.Tensor):
+            assert v.dtype == want[k].dtype and v.shape == want[k].shape, k
+            assert torch.equal(v, want[k]), k
+        else:
+            assert v == want[k], k
+    assert fast.batch_size == ref.batch_size and fast.device == ref.device
+    assert int(fast["next", keys.ACTION_CLIP_COUNT_KEY]) == 1
+
+
+def test_fast_step_falls_back_to_torchrl(env):
+    td = env.reset()
+    td.set("_step", torch.tensor(True))  # a partial step: TorchRL's own handling
+    out = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))
+    assert bool(out["_step"])  # TorchRL's step keeps it (the env is batch-locked)
+    assert out["next", keys.STATE_KEY].shape == (keys.ACTION_DIM,)
+    env.run_type_checks = True
+    try:
+        out = env.step(env.reset().set(keys.ACTION_KEY, _hold_action(env)))
+        assert out["next", "reward"].shape == (1,)
+    finally:
+        env.run_type_checks = False
+
+
+def test_any_done_writes_the_reset_flag(env):
+    td = env.reset()
+    assert env.any_done(td) is False and "_reset" not in td.keys()
+    td.set("done", torch.tensor([True]))
+    assert env.any_done(td) is True and bool(td["_reset"])
+    assert td["_reset"] is not td["done"]
+
+
+def test_info_entries_are_the_unbatched_task_metrics(env):
+    from ttp_rl.envs.env_state import split_info
+
+    td = env.reset()
+    info = env.ms_env.get_info()
+    out, finite = split_info(info)
+    assert finite and "elapsed_steps" not in out
+    for name, value in out.items():
+        assert torch.equal(value, info[name][0]), name
+        assert value.shape == td["info", name].shape and value.dtype == td["info", name].dtype
+    info["plug_socket_force"] = torch.tensor([float("inf")])
+    assert split_info(info)[1] is False

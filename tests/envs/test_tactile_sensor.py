@@ -83,10 +83,26 @@ def test_held_grasp_reuses_the_patch_weights(env):
     env.set_seed(0)
     td = _hold(env, env.reset(), 0.0, 8)
     sensor = env.base_env.ms_env.tactile
-    cache = dict(sensor._weight_cache)
+    cache = dict(sensor._box_weights.cache)
     assert cache  # both pads touch the plug's base
     before = td[keys.TACTILE_NATIVE_KEY].clone()
     td = _hold(env, td, 0.0, 3)
-    assert sensor._weight_cache.keys() == cache.keys()  # no new entries per step
-    assert any(sensor._weight_cache[k][1] is w for k, (_, w) in cache.items())  # reused
+    assert sensor._box_weights.cache.keys() == cache.keys()  # no new entries per step
+    assert any(sensor._box_weights.cache[k][1] is w for k, (_, w) in cache.items())  # reused
     assert torch.allclose(td[keys.TACTILE_NATIVE_KEY], before, rtol=0.05, atol=1e-6)
+
+
+def test_pad_frame_rotation_matches_the_link_matrices(env):
+    """The sensor resolves forces in the pad frames from the links' quaternions: the same as
+    the pad axes rotated by the links' transformation matrices."""
+    import numpy as np
+
+    env.set_seed(0)
+    _hold(env, env.reset(), 0.0, 3)
+    sensor = env.base_env.ms_env.tactile
+    sensor._read_link_poses()
+    f = (0.3, -1.2, 2.5)
+    for i, pose in enumerate(sensor._link_poses):
+        rot = pose.to_transformation_matrix()[:3, :3]
+        want = sensor._frames[i] @ rot.T @ np.asarray(f)  # [3] (n, u, v)
+        np.testing.assert_allclose(sensor._to_pad(i, f), want, rtol=1e-6, atol=1e-6)

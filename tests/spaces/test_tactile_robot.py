@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from ttp_rl.spaces.tactile_grid import grid_to_taxel_weights
 from ttp_rl.spaces.tactile_robot import (
     INSPIRE_GRIDS,
     INSPIRE_NUM_CELLS,
@@ -13,7 +14,6 @@ from ttp_rl.spaces.tactile_robot import (
     GripperPadProjector,
     InspirePiezoProjector,
     NoTactileSensor,
-    grid_to_taxel_weights,
     make_tactile_projector,
 )
 from ttp_rl.spaces.taxels import REGION_NAMES, load_taxel_layout
@@ -189,3 +189,53 @@ def test_validate_flag_skips_value_checks_only(layout):
     assert bool((out[0, proj.coverage] < 0).all())
     with pytest.raises(ValueError, match=r"indentation: expected shape"):
         proj(torch.zeros(1, 2, 4, 5))  # shapes are always checked
+
+
+# -- the dense projection matrix -----------------------------------------------------------------
+def _per_grid(proj, cells: torch.Tensor) -> torch.Tensor:
+    """The projection grid by grid (each grid's weights onto its taxels): the reference."""
+    out = cells.new_zeros((*cells.shape[:-1], proj.num_taxels))
+    start = 0
+    for k, (_, rows, cols) in enumerate(proj._grids):
+        flat = cells[..., start : start + rows * cols]
+        weights = getattr(proj, f"_weights_{k}").to(cells.dtype)
+        out[..., getattr(proj, f"_index_{k}")] = flat @ weights.T
+        start += rows * cols
+    return out
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("pad_shape", [(16, 12), (4, 4), (1, 1), (3, 7)])
+def test_gripper_dense_matrix_equals_the_per_grid_projection(layout, pad_shape, dtype):
+    from ttp_rl.spaces.tactile import saturate
+
+    proj = GripperPadProjector(layout, pad_shape=pad_shape, validate=False)
+    h, w = pad_shape
+    assert proj.dense.shape == (2 * h * w, 351)
+    assert bool((proj.dense.abs().sum(0) > 0).eq(proj.coverage).all())  # covered taxels only
+    field = torch.rand(5, 2, h, w, generator=torch.Generator().manual_seed(0), dtype=dtype)
+    field = field * 3e-3
+    cells = saturate(field, proj.depth_ref).flatten(-3)  # [5, 2 * H * W]
+    want = _per_grid(proj, cells)
+    tol = dict(rtol=1e-5, atol=1e-6) if dtype == torch.float32 else dict(rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(cells @ proj.dense.to(dtype), want, **tol)  # one matmul
+    torch.testing.assert_close(proj(field), want, **tol)  # the numpy (CPU) path, batched
+    torch.testing.assert_close(proj(field[2]), want[2], **tol)  # and unbatched
+    grad = proj(field.clone().requires_grad_())  # the torch path keeps autograd
+    assert grad.requires_grad and grad.dtype == dtype
+    torch.testing.assert_close(grad.detach(), want, **tol)
+
+
+def test_inspire_dense_matrix_equals_the_per_grid_projection(layout):
+    proj = InspirePiezoProjector(layout)
+    assert proj.dense.shape == (INSPIRE_NUM_CELLS, 351)
+    flat = torch.rand(3, INSPIRE_NUM_CELLS, generator=torch.Generator().manual_seed(1)) * 4095
+    want = _per_grid(proj, flat / proj.full_scale)
+    torch.testing.assert_close(proj(flat), want)
+    torch.testing.assert_close((flat / proj.full_scale) @ proj.dense, want)
+    torch.testing.assert_close(proj(flat.requires_grad_()).detach(), want)
+
+
+def test_dense_matrix_is_derived_not_stored(layout):
+    proj = GripperPadProjector(layout, pad_shape=(4, 4))
+    assert not any(k in ("dense", "_span_dense") for k in proj.state_dict())

@@ -9,8 +9,9 @@ Public names (resolved lazily):
 - :func:`make_tactile_env`, :class:`UnifiedActionTransform`, :class:`TactileHistoryTransform`,
   :func:`chunked_policy` (``ttp_rl.envs.transforms``)
 - :class:`GelPadModel`, :class:`PiezoArrayModel` (``ttp_rl.envs.gel_pad``)
-- :class:`ContactTactileSensor`, :class:`ContactTactileSensorConfig`, :class:`TactilePadConfig`
+- :class:`ContactTactileSensor`, :class:`ContactTactileSensorConfig`
   (``ttp_rl.envs.tactile_sensor``)
+- :class:`TactilePadConfig` (``ttp_rl.envs.pads``)
 - :class:`PlugInExpert` (``ttp_rl.envs.experts.plug_in``)
 - :func:`evaluate_policy` (``ttp_rl.envs.evaluate``)
 - :func:`ensure_vulkan`, :class:`VulkanUnavailableError`, :class:`MissingAssetError`
@@ -31,7 +32,7 @@ _LAZY = {
     "PiezoArrayModel": "ttp_rl.envs.gel_pad",
     "ContactTactileSensor": "ttp_rl.envs.tactile_sensor",
     "ContactTactileSensorConfig": "ttp_rl.envs.tactile_sensor",
-    "TactilePadConfig": "ttp_rl.envs.tactile_sensor",
+    "TactilePadConfig": "ttp_rl.envs.pads",
     "PlugInExpert": "ttp_rl.envs.experts.plug_in",
     "evaluate_policy": "ttp_rl.envs.evaluate",
     "ensure_vulkan": "ttp_rl.envs.vulkan",

@@ -32,69 +32,45 @@ so a collector resets and goes on.
 
 The step calls ManiSkill's ``_step_action`` / ``get_info`` directly rather than ``env.step``: the
 flattened ManiSkill observation is not needed (the unified state is built from the robot), which
-saves its cost. The outputs are built without per-entry checks (they are made with the specs'
-shapes), and ``step_mdp`` is specialised to this env's layout (:class:`OwnLayoutStepMDP`, same
-result as TorchRL's generic one, which it falls back to for any other layout).
+saves its cost. The outputs are built in numpy and wrapped once per entry (torch's per-call cost
+dominates on these small tensors; the per-step state and helpers are in
+:mod:`ttp_rl.envs.env_state`), without per-entry checks (they are made with the specs' shapes),
+and TorchRL's ``step`` / ``step_mdp`` / ``any_done`` are specialised to this env's layout
+(:mod:`ttp_rl.envs.step_mdp`: the same results, TorchRL's own for any other layout).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 
 import numpy as np
 import torch
 from tensordict import NonTensorData, TensorDict, TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, Composite, NonTensor, Unbounded
 from torchrl.envs import EnvBase
 
 from ttp_rl import keys
-from ttp_rl.envs.step_mdp import OwnLayoutStepMDP
+from ttp_rl.envs.env_state import (
+    AVAILABLE,
+    EMPTY,
+    IMAGE,
+    NATIVE,
+    OBS,
+    STATE,
+    STATE_MASK,
+    TACTILE,
+    Episode,
+    all_finite,
+    any_true,
+    fault_flags,
+    output_specs,
+    quat_to_axis_angle,
+    split_info,
+)
+from ttp_rl.envs.step_mdp import OwnLayoutStepMDP, own_layout_any_done, own_layout_step
 
 __all__ = ["ManiSkillTactileEnv", "quat_to_axis_angle"]
 
 logger = logging.getLogger(__name__)
-
-_INFO_SKIP = ("elapsed_steps", "reconfigure")
-_EMPTY = torch.Size([])
-#: False / True as 0-dim and [1] bool tensors (cloned per step: cheaper than torch.tensor)
-_FLAG0 = {b: torch.tensor(b) for b in (False, True)}
-_FLAG1 = {b: torch.tensor([b]) for b in (False, True)}
-_OBS = keys.OBSERVATION_KEY
-
-
-def _leaf(key) -> str:
-    """The entry name of an ``("observation", name)`` key (observations are built as a dict)."""
-    if not (isinstance(key, tuple) and len(key) == 2 and key[0] == _OBS):
-        raise ValueError(f"expected an ('observation', name) key, got {key!r}")
-    return key[1]
-
-
-_STATE, _STATE_MASK = _leaf(keys.STATE_KEY), _leaf(keys.STATE_MASK_KEY)
-_TACTILE, _AVAILABLE = _leaf(keys.TACTILE_KEY), _leaf(keys.TACTILE_AVAILABLE_KEY)
-_NATIVE, _IMAGE = _leaf(keys.TACTILE_NATIVE_KEY), _leaf(keys.IMAGE_KEY)
-_FINGER_MAX = 0.04  # panda finger joint range [0, 0.04] m -> gripper opening [0, 1]
-
-
-def _axis_angle_np(q) -> np.ndarray:
-    """Axis-angle ``[3]`` of one ``(w, x, y, z)`` quaternion (numpy)."""
-    w, xyz = float(q[0]), np.asarray(q[1:], np.float64)
-    if w < 0:
-        w, xyz = -w, -xyz
-    s = float(np.linalg.norm(xyz))
-    if s < 1e-8:
-        return xyz * 2.0
-    return xyz * (2.0 * math.atan2(s, w) / s)
-
-
-def quat_to_axis_angle(q: torch.Tensor) -> torch.Tensor:
-    """Axis-angle ``[*B, 3]`` of ``(w, x, y, z)`` unit quaternions ``[*B, 4]`` (angle in [0, pi])."""
-    q = torch.where(q[..., :1] < 0, -q, q)
-    xyz = q[..., 1:]
-    s = xyz.norm(dim=-1, keepdim=True)
-    angle = 2 * torch.atan2(s, q[..., :1])
-    scale = torch.where(s > 1e-8, angle / s.clamp_min(1e-12), torch.full_like(s, 2.0))
-    return xyz * scale
 
 
 class ManiSkillTactileEnv(EnvBase):
@@ -179,7 +155,7 @@ class ManiSkillTactileEnv(EnvBase):
         self.instruction = instruction or getattr(self.ms_env, "instruction", env_id)
         # one immutable NonTensorData shared by every step's output (building one costs ~0.1 ms)
         self._instruction_data = NonTensorData(
-            self.instruction, batch_size=_EMPTY, device=self.device
+            self.instruction, batch_size=EMPTY, device=self.device
         )
         self._hand = (
             keys.HAND_NAMES.index(self.embodiment.tactile_hands[0])
@@ -201,9 +177,12 @@ class ManiSkillTactileEnv(EnvBase):
         self._available = self.embodiment.tactile_available() & torch.tensor(
             [self.sensor is not None] * keys.NUM_HANDS
         )
+        self._unified_index = self.embodiment.unified_index().numpy()  # [native_dim]
         space = self.ms_env.single_action_space
         self._low = torch.as_tensor(space.low, dtype=torch.float32)
         self._high = torch.as_tensor(space.high, dtype=torch.float32)
+        self._low_np, self._high_np = self._low.numpy(), self._high.numpy()  # [A] each
+        self._ep = Episode()
         self._seed: int | None = None
         self._rng = np.random.default_rng(int(seed))
         self._make_specs()
@@ -216,122 +195,79 @@ class ManiSkillTactileEnv(EnvBase):
     # -- specs -----------------------------------------------------------------------------------
     def _make_specs(self) -> None:
         td = self._reset(None)
-        obs = Composite(
-            {
-                keys.STATE_KEY: Unbounded((keys.ACTION_DIM,)),
-                keys.STATE_MASK_KEY: Binary(n=keys.ACTION_DIM, dtype=torch.bool),
-                keys.TACTILE_KEY: Bounded(0.0, 1.0, (keys.NUM_HANDS, keys.NUM_TAXELS)),
-                keys.TACTILE_AVAILABLE_KEY: Binary(n=keys.NUM_HANDS, dtype=torch.bool),
-            },
-        )
-        if self.sensor is not None:
-            native = td.get(keys.TACTILE_NATIVE_KEY)
-            obs[keys.TACTILE_NATIVE_KEY] = Bounded(0.0, self.sensor.model.saturation, native.shape)
-        if self.obs_mode == "rgb":
-            img = td.get(keys.IMAGE_KEY)
-            obs[keys.IMAGE_KEY] = Bounded(0, 255, img.shape, dtype=torch.uint8)
-        obs[keys.INSTRUCTION_KEY] = NonTensor(shape=(), example_data=self.instruction)
-        obs[keys.EMBODIMENT_KEY] = Categorical(len(_registry()), shape=(), dtype=torch.long)
-        info = Composite()
-        for name, value in td.get(keys.ENV_INFO_KEY).items():
-            if value.dtype == torch.bool:
-                info[name] = Categorical(2, shape=value.shape, dtype=torch.bool)
-            elif value.dtype == torch.long:
-                info[name] = Unbounded(value.shape, dtype=torch.long)
-            else:
-                info[name] = Unbounded(value.shape, dtype=value.dtype)
-        obs[keys.ENV_INFO_KEY] = info
-        self.observation_spec = obs
-        self.action_spec = Bounded(self._low, self._high, self._low.shape)
-        self.reward_spec = Unbounded((1,))
-        self.done_spec = Composite(
-            done=Binary(1, (1,), dtype=torch.bool),
-            terminated=Binary(1, (1,), dtype=torch.bool),
-            truncated=Binary(1, (1,), dtype=torch.bool),
-        )
+        saturation = None if self.sensor is None else self.sensor.model.saturation
+        specs = output_specs(td, self.obs_mode, saturation, self.instruction, self._low, self._high)
+        self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = specs
 
     # -- observation -------------------------------------------------------------------------------
-    def _bind_sim(self) -> None:
-        """Cache the SAPIEN objects read every step (after each reset: a reconfiguration
-        rebuilds them)."""
-        agent = self.ms_env.agent
-        self._robot_px = agent.robot._objs[0]  # the articulation (CPU physics, one env)
-        self._root_px = agent.robot.root._objs[0]
-        self._tcp_px = agent.tcp._objs[0]
-
-    def _native_vec(self) -> np.ndarray:
-        """float64 ``[native_dim]``: see :meth:`native_state`."""
-        qpos = self._robot_px.qpos  # [9] numpy
-        rel = self._root_px.entity_pose.inv() * self._tcp_px.entity_pose
-        grip = (qpos[7] + qpos[8]) / (2 * _FINGER_MAX)
-        return np.concatenate([qpos[:7], rel.p, _axis_angle_np(rel.q), [grip]])  # [14]
-
     def native_state(self) -> torch.Tensor:
         """The embodiment's native state ``[native_dim]``: arm joints, tcp pose in the robot
         root frame (position, axis-angle), gripper opening in [0, 1]."""
-        return torch.from_numpy(self._native_vec().astype(np.float32))  # [14]
+        return torch.from_numpy(self._ep.native_vec().astype(np.float32))  # [14]
 
     def _observe(self, info: dict) -> tuple[TensorDictBase, bool]:
-        """The ``"observation"`` entries and whether the simulator state is finite."""
-        vec = self._native_vec()
-        finite = bool(np.isfinite(vec).all())
+        """The ``"observation"`` entries and whether the simulator state is finite.
+
+        Built in numpy and wrapped once per entry: torch's per-call cost dominates on these
+        small tensors. The unified state equals ``embodiment.to_unified`` of the float32 native
+        vector.
+        """
+        ep = self._ep
+        vec = ep.native_vec()  # float64 [14]
+        finite = all_finite(vec)
         if finite:
-            native = torch.from_numpy(vec.astype(np.float32))  # [14]
-            state = self.embodiment.to_unified(native, validate=False)  # [200]
+            state_np = np.zeros(keys.ACTION_DIM, np.float32)
+            state_np[self._unified_index] = vec  # [200], unused dims exactly zero
+            state = torch.from_numpy(state_np)
         else:
-            state = self._last_state
-        obs = {_STATE: state, _STATE_MASK: self._state_mask, _AVAILABLE: self._available}
-        tactile = torch.zeros(keys.NUM_HANDS, keys.NUM_TAXELS)  # [hands, 351]
+            state = ep.last_state
+        obs = {STATE: state, STATE_MASK: self._state_mask, AVAILABLE: self._available}
         sensor = self.sensor
+        tactile = np.zeros((keys.NUM_HANDS, keys.NUM_TAXELS), np.float32)  # [hands, 351]
         if sensor is not None:
-            field = sensor.get_obs()["field"][0]  # [P, H, W]
-            if not bool(np.isfinite(field.numpy()).all()):
+            field_np = sensor.get_obs()["field"].numpy()[0]  # [P, H, W]
+            if all_finite(field_np):
+                field = torch.from_numpy(field_np)  # = get_obs()["field"][0]
+            else:
                 finite = False
-                field = self._last_field
-            if field.any():
-                tactile[self._hand] = self.projector(field)
-            obs[_NATIVE] = field
-            self._last_field = field
-        obs[_TACTILE] = tactile
+                field = ep.last_field
+                field_np = field.numpy()
+            if any_true(field_np, axis=None):
+                proj = self.projector(field)  # [351]
+                if not proj.is_cpu or proj.requires_grad:
+                    proj = proj.detach().cpu()
+                tactile[self._hand] = proj.numpy()
+            obs[NATIVE] = field
+            ep.last_field = field
+        obs[TACTILE] = torch.from_numpy(tactile)
         if self.obs_mode == "rgb":
             data = self.ms_env.get_obs(info)["sensor_data"]
             imgs = [cam["rgb"][0].permute(2, 0, 1) for cam in data.values()]  # [3, H, W] each
-            obs[_IMAGE] = torch.stack(imgs)  # [V, 3, H, W]
-        if finite:  # the task's float metrics (object poses, forces) must be finite too
-            floats = [
-                v.numpy().reshape(-1)
-                for v in info.values()
-                if isinstance(v, torch.Tensor) and v.is_floating_point()
-            ]
-            finite = not floats or bool(np.isfinite(np.concatenate(floats)).all())
-        self._last_state = state
-        return TensorDict._new_unsafe(obs, batch_size=_EMPTY, device=self.device), finite
+            obs[IMAGE] = torch.stack(imgs)  # [V, 3, H, W]
+        ep.last_state = state
+        return TensorDict._new_unsafe(obs, batch_size=EMPTY, device=self.device), finite
 
-    def _pack(self, obs, info: dict, flags: dict, reward, done, terminated, truncated):
-        """The step's / reset's output TensorDict.
+    def _pack(self, obs, info_out: dict, flags: dict, reward, done, terminated, truncated):
+        """The step's / reset's output TensorDict (``info_out``: :func:`split_info`'s entries).
 
         Built with ``TensorDict._new_unsafe``: every entry is made here with the specs' shapes
-        and dtypes (see :meth:`_make_specs`), so the per-entry checks are skipped.
+        and dtypes (see :meth:`_make_specs`), so the per-entry checks are skipped. Each flag is
+        its own new tensor (from a numpy scalar: cheaper than ``torch.tensor``).
         """
         device = self.device
-        info_out = {
-            name: value[0]  # drop ManiSkill's env batch of 1
-            for name, value in info.items()
-            if name not in _INFO_SKIP and isinstance(value, torch.Tensor)
-        }
         info_out.update(flags)
         source = {
-            _OBS: obs,
+            OBS: obs,
             keys.INSTRUCTION_KEY: self._instruction_data,  # immutable, shared by every step
             keys.EMBODIMENT_KEY: self._embodiment_tensor,
-            keys.ENV_INFO_KEY: TensorDict._new_unsafe(info_out, batch_size=_EMPTY, device=device),
-            "done": _FLAG1[done].clone(),
-            "terminated": _FLAG1[terminated].clone(),
-            "truncated": _FLAG1[truncated].clone(),
+            keys.ENV_INFO_KEY: TensorDict._new_unsafe(info_out, batch_size=EMPTY, device=device),
+            "done": torch.from_numpy(np.array([done])),  # [1] bool
+            "terminated": torch.from_numpy(np.array([terminated])),
+            "truncated": torch.from_numpy(np.array([truncated])),
         }
         if reward is not None:
-            source["reward"] = torch.tensor([reward])
-        return TensorDict._new_unsafe(source, batch_size=_EMPTY, device=device)
+            source["reward"] = torch.from_numpy(np.array([reward], np.float32))  # [1]
+        return TensorDict._new_unsafe(source, batch_size=EMPTY, device=device)
 
     # -- EnvBase -----------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
@@ -341,70 +277,81 @@ class ManiSkillTactileEnv(EnvBase):
             seed, self._seed = self._seed, None
         else:
             seed = int(self._rng.integers(2**31))
+        ep = self._ep
         # after a physics blow-up, rebuild the scene rather than trust PhysX's state
-        options = {"reconfigure": True} if getattr(self, "_unstable", False) else None
+        options = {"reconfigure": True} if ep.unstable else None
         _, info = self.ms_env.reset(seed=seed, options=options)
-        self._bind_sim()
-        self._unstable = False
-        self._clip_count = 0
-        self._nonfinite_run = 0
-        self._last_field = None
+        ep.bind(self.ms_env)
+        ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_field = False, 0, 0, None
         obs, _ = self._observe(info)
-        flags = {
-            "action_clipped": torch.tensor(False),
-            "action_clip_count": torch.tensor(0),
-            "action_nonfinite": torch.tensor(False),
-            "physics_unstable": torch.tensor(False),
-        }
-        return self._pack(obs, info, flags, None, False, False, False)
+        flags = fault_flags(False, 0, False, False)
+        return self._pack(obs, split_info(info)[0], flags, None, False, False, False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION_KEY).to("cpu", torch.float32)
-        u = self.ms_env
-        nonfinite = not bool(np.isfinite(action.numpy()).all())
+        action = tensordict.get(keys.ACTION_KEY)
+        if action.dtype is not torch.float32 or not action.is_cpu:
+            action = action.to("cpu", torch.float32)
+        u, ep = self.ms_env, self._ep
+        a = action.numpy()  # [A], shares memory with action
+        nonfinite = not all_finite(a)
         clipped = False
         if nonfinite:
-            self._nonfinite_run += 1
+            ep.nonfinite_run += 1
             logger.warning(
                 "%s: non-finite action %s at step %d not sent; the robot holds",
                 self.env_id,
                 action.tolist(),
-                int(u.elapsed_steps[0]),
+                int(ep.elapsed_np[0]),
             )
             u._step_action(None)  # advance time with the previous drive targets
         else:
-            self._nonfinite_run = 0
-            low, high = self._low, self._high
-            if bool(((action < low) | (action > high)).any()):
+            ep.nonfinite_run = 0
+            low, high = self._low_np, self._high_np
+            if any_true(a < low) or any_true(a > high):
                 clipped = True
-                self._clip_count += 1
-                action = torch.minimum(torch.maximum(action, low), high)
-            u._step_action(action[None])
-        u._elapsed_steps += 1
+                ep.clip_count += 1
+                a = np.minimum(np.maximum(a, low), high)  # a new array
+            u._step_action(torch.from_numpy(a[None]))  # [1, A] = action[None]
+        ep.elapsed_np += 1  # u._elapsed_steps += 1, in place
         info = u.get_info()
         obs, finite = self._observe(info)
-        self._unstable = not finite
-        success = bool(info["success"][0]) if "success" in info else False
-        fail = bool(info["fail"][0]) if "fail" in info else False
-        elapsed = int(u.elapsed_steps[0])
+        info_out, info_finite = split_info(info)
+        finite = finite and info_finite
+        ep.unstable = not finite
+        success = bool(info["success"]) if "success" in info else False  # [1] tensors
+        fail = bool(info["fail"]) if "fail" in info else False
+        elapsed = int(ep.elapsed_np[0])
         terminated = (success or fail) and finite
         truncated = (
             not finite
             or elapsed >= self.max_episode_steps
-            or self._nonfinite_run >= self.max_nonfinite_actions
+            or ep.nonfinite_run >= self.max_nonfinite_actions
         )
         if not finite:
             logger.warning(
                 "%s: non-finite simulator state at step %d; truncating", self.env_id, elapsed
             )
-        flags = {
-            "action_clipped": _FLAG0[clipped].clone(),
-            "action_clip_count": torch.tensor(self._clip_count),
-            "action_nonfinite": _FLAG0[nonfinite].clone(),
-            "physics_unstable": _FLAG0[not finite].clone(),
-        }
+        flags = fault_flags(clipped, ep.clip_count, nonfinite, not finite)
         done = terminated or truncated
-        return self._pack(obs, info, flags, float(success), done, terminated, truncated)
+        return self._pack(obs, info_out, flags, float(success), done, terminated, truncated)
+
+    def step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """TorchRL's ``EnvBase.step``, its common case done directly (:func:`own_layout_step`)."""
+        out = own_layout_step(self, tensordict)
+        return super().step(tensordict) if out is None else out
+
+    def any_done(self, tensordict: TensorDictBase) -> bool:
+        """TorchRL's ``any_done``, this env's flag read directly (:func:`own_layout_any_done`)."""
+        out = own_layout_any_done(tensordict)
+        return super().any_done(tensordict) if out is None else out
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        """TorchRL's post-``_step`` completion, which finds nothing to do here: :meth:`_step`
+        writes the reward ``[1]`` and all three done flags ``[1]`` with the specs' shapes and
+        dtypes. TorchRL's own runs when ``run_type_checks`` is set."""
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
 
     @property
     def _step_mdp(self):
@@ -429,9 +376,3 @@ class ManiSkillTactileEnv(EnvBase):
             gym_env.close()
             self._gym = None
         super().close(raise_if_closed=raise_if_closed)
-
-
-def _registry() -> dict:
-    from ttp_rl.spaces.embodiments import EMBODIMENTS
-
-    return EMBODIMENTS

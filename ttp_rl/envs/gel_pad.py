@@ -2,8 +2,8 @@
 
 A rigid-body simulator reports a few contact points per touching pair; the sensor
 (:mod:`ttp_rl.envs.tactile_sensor`) turns them into a *contact pressure map* on the pad grid
-(the normal force of each contact spread over the taxels its geometry overlaps). The modules here
-turn that map into what the real sensor reads:
+(the normal force of each contact spread over the taxels its geometry overlaps: for a box,
+:func:`box_patch_weights`). The modules here turn that map into what the real sensor reads:
 
 - :class:`GelPadModel` (visuo-tactile gel pads, e.g. DM-Tac, TACTO-style): the elastic layer
   spreads the load (a normalised Gaussian blur of width ``sigma``) and indents as a Winkler
@@ -16,17 +16,19 @@ turn that map into what the real sensor reads:
 
 Both are pure tensor-in / tensor-out modules with configurable Gaussian read-out noise (seeded by
 the ``torch.Generator`` passed to ``forward``, so runs are deterministic). Readings are never
-negative. Shapes: ``pressure [*B, P, H, W]`` (Pa) -> reading ``[*B, P, H, W]``.
+negative. Shapes: ``pressure [*B, P, H, W]`` (Pa) -> reading ``[*B, P, H, W]``. ``read`` is the
+same map from a numpy pressure map on the CPU (the sensor's per-step path).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["pad_grid", "gaussian_kernel1d", "GelPadModel", "PiezoArrayModel"]
+__all__ = ["pad_grid", "box_patch_weights", "gaussian_kernel1d", "GelPadModel", "PiezoArrayModel"]
 
 
 def pad_grid(size: tuple[float, float], grid: tuple[int, int]) -> torch.Tensor:
@@ -44,6 +46,42 @@ def pad_grid(size: tuple[float, float], grid: tuple[int, int]) -> torch.Tensor:
     v = (torch.arange(h, dtype=torch.float64) + 0.5) / h * sv - sv / 2  # [H]
     vv, uu = torch.meshgrid(v, u, indexing="ij")  # [H, W] each
     return torch.stack([uu.reshape(-1), vv.reshape(-1)], dim=-1)  # [H*W, 2]
+
+
+def box_patch_weights(
+    rel: np.ndarray, half: np.ndarray, taxels: np.ndarray, reach: float
+) -> tuple[np.ndarray, list[float]]:
+    """How ``K`` boxes pressed on pads load their taxels (numpy, float64).
+
+    A taxel's weight grows linearly from 0 at ``reach`` metres from the box surface to 1 on it
+    (more when penetrating): ``max(0, (reach - sdf) / reach)`` with ``sdf`` the taxel's signed
+    distance to the box. So a flat face pressed on a pad loads the whole overlap and an edge
+    loads a line, as a gel pad images them.
+
+    Args:
+        rel: ``[K, 3, 4]`` pad link -> box frame transforms (rotation | translation).
+        half: ``[K, 3]`` the boxes' half sizes (m).
+        taxels: ``[K, 4, HW]`` homogeneous taxel centres in the link frames, component-major
+            (numpy reduces a size-3 last axis slowly).
+        reach: ``patch_reach`` (m).
+
+    Returns:
+        ``(weights [K, HW], totals)``: the weights and their sums (``K`` floats).
+    """
+    q = rel @ taxels  # [K, 3, HW] taxels in the box frames; in place from here on: numpy's
+    np.abs(q, out=q)  # per-call cost dominates on these small arrays
+    q -= half[:, :, None]  # [K, 3, HW] per-axis excess over the half size
+    inside = np.maximum.reduce(q, 1)  # [K, HW]
+    np.minimum(inside, 0.0, out=inside)
+    np.maximum(q, 0.0, out=q)
+    q *= q
+    sdf = np.add.reduce(q, 1)  # [K, HW]
+    np.sqrt(sdf, out=sdf)
+    sdf += inside  # the signed distance
+    weights = np.subtract(reach, sdf, out=sdf)
+    weights *= 1.0 / reach
+    np.maximum(weights, 0.0, out=weights)  # [K, HW]
+    return weights, np.add.reduce(weights, 1).tolist()
 
 
 def gaussian_kernel1d(sigma_cells: float) -> torch.Tensor:
@@ -89,10 +127,14 @@ class _FieldModel(nn.Module):
         if sigma > 0:
             kv = _band_matrix(gaussian_kernel1d(sigma / cell_v), self.grid[0])  # [H, H]
             ku = _band_matrix(gaussian_kernel1d(sigma / cell_u), self.grid[1])  # [W, W]
-            blur = torch.kron(kv, ku).T.contiguous()  # [HW, HW]: x_flat @ blur = vec(kv X ku^T)
         else:
-            blur = torch.eye(self.grid[0] * self.grid[1])
+            kv, ku = torch.eye(self.grid[0]), torch.eye(self.grid[1])
+        blur = torch.kron(kv, ku).T.contiguous()  # [HW, HW]: x_flat @ blur = vec(kv X ku^T)
         self.register_buffer("blur", blur * self.scale, persistent=False)
+        # the separable factors for :meth:`read` (the sensor's per-step CPU path): a few KB
+        # where ``blur`` is HW^2 floats, which the rest of a simulator step evicts from cache
+        self._kv_np = (kv * self.scale).numpy()  # [H, H] float32, scaled to the reading's unit
+        self._ku_t_np = np.ascontiguousarray(ku.T.numpy())  # [W, W] float32
 
     def spread(self, pressure: torch.Tensor) -> torch.Tensor:
         """Blur ``[*B, P, H, W]`` by the layer's Gaussian and scale it to the reading's unit
@@ -116,6 +158,33 @@ class _FieldModel(nn.Module):
             )
             value = value + noise * (self.noise_std * self.saturation)
         return value.clamp(0.0, self.saturation)  # the sensor's physical range
+
+    def read(self, pressure: np.ndarray, generator: torch.Generator | None = None) -> torch.Tensor:
+        """:meth:`forward` on the CPU from a numpy pressure map: the sensor's per-step path.
+
+        Args:
+            pressure: numpy ``[*B, P, H, W]`` (Pa; float32 or float64).
+            generator: the noise generator (the same draws as :meth:`forward` with it).
+
+        Returns:
+            float32 ``[*B, P, H, W]``: the same reading as ``forward`` on the float32 tensor (up
+            to float32 rounding: the blur is applied as its two 1-D factors), without torch's
+            per-operation cost on these small arrays.
+        """
+        if pressure.ndim < 3 or pressure.shape[-2:] != self.grid:
+            raise ValueError(
+                f"{type(self).__name__}.read: pressure must be [*B, P, {self.grid[0]}, "
+                f"{self.grid[1]}], got {list(pressure.shape)}"
+            )
+        cells = np.asarray(pressure, np.float32)
+        value = self._kv_np @ cells @ self._ku_t_np  # [*B, P, H, W] = kv X ku^T, a new array
+        out = torch.from_numpy(value)  # shares memory with value
+        if self.noise_std > 0:
+            noise = torch.randn(out.shape, generator=generator, dtype=out.dtype)
+            out += noise * (self.noise_std * self.saturation)
+        np.maximum(value, 0.0, out=value)  # the sensor's physical range (NaN stays NaN)
+        np.minimum(value, self.saturation, out=value)
+        return out
 
 
 class GelPadModel(_FieldModel):

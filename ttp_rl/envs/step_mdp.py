@@ -1,18 +1,57 @@
-"""A ``step_mdp`` specialised to :class:`~ttp_rl.envs.ManiSkillTactileEnv`'s output layout.
+"""TorchRL's per-step machinery specialised to :class:`~ttp_rl.envs.ManiSkillTactileEnv`'s layout.
 
 TorchRL's generic ``step_mdp`` walks and copies every key twice per step, about a third of a
-ManiSkill step here; this one builds the same result directly and falls back to the generic one
-for any layout it does not recognise. It relies on tensordict 0.14's ``TensorDict._tensordict`` /
-``_new_unsafe`` (pinned in pyproject).
+ManiSkill step here; :class:`OwnLayoutStepMDP` builds the same result directly. Likewise
+:func:`own_layout_step` and :func:`own_layout_any_done` do the common case of ``EnvBase.step``
+/ ``any_done`` directly. Each falls back to TorchRL's generic code for any layout it does not
+recognise. They rely on tensordict 0.14's ``TensorDict._tensordict`` / ``_new_unsafe`` /
+``_set_str`` (pinned in pyproject).
 """
 
 from __future__ import annotations
 
+import numpy as np
+import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import Composite
 from torchrl.envs.utils import _StepMDP
 
-__all__ = ["OwnLayoutStepMDP"]
+__all__ = ["OwnLayoutStepMDP", "own_layout_any_done", "own_layout_step"]
+
+
+def own_layout_step(env, tensordict: TensorDictBase) -> TensorDictBase | None:
+    """``EnvBase.step``'s common case, or ``None`` where TorchRL's own must run.
+
+    A ``TensorDict`` with the env's batch size and device, no partial-step (``"_step"``) or
+    preset ``"next"`` entry and no lock gets ``"next"`` = ``env._step(tensordict)``, set without
+    re-validating it (the env makes it with that batch size and device, and its
+    ``_step_proc_data`` finds nothing to complete): what TorchRL's does then. With
+    ``run_type_checks`` TorchRL's runs.
+    """
+    if (
+        type(tensordict) is not TensorDict
+        or env.run_type_checks
+        or tensordict.batch_size != env.batch_size
+        or tensordict.device != env.device
+        or tensordict.is_locked
+        or "_step" in tensordict._tensordict
+        or "next" in tensordict._tensordict
+    ):
+        return None
+    tensordict._set_str("next", env._step(tensordict), inplace=False, validated=True)
+    return tensordict
+
+
+def own_layout_any_done(tensordict: TensorDictBase) -> bool | None:
+    """``EnvBase.any_done`` for a root ``"done"`` ``[1]`` bool CPU flag (read through numpy;
+    writes ``"_reset"`` when done), or ``None`` where TorchRL's own must run."""
+    done = tensordict._get_str("done", None) if type(tensordict) is TensorDict else None
+    if type(done) is not torch.Tensor or done.dtype is not torch.bool or not done.is_cpu:
+        return None
+    if not np.logical_or.reduce(done.numpy(), axis=None):
+        return False
+    tensordict._set_str("_reset", done.clone(), validated=True, inplace=False)
+    return True
 
 
 class OwnLayoutStepMDP:
@@ -58,7 +97,7 @@ class OwnLayoutStepMDP:
         return True
 
     def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
-        nxt = tensordict.get("next", None) if type(tensordict) is TensorDict else None
+        nxt = tensordict._tensordict.get("next") if type(tensordict) is TensorDict else None
         if type(nxt) is not TensorDict:
             return self.generic(tensordict)
         root, src = tensordict._tensordict, nxt._tensordict

@@ -19,6 +19,10 @@ Native readings (``get_obs``):
 The leading 1 is ManiSkill's env batch (CPU physics runs one env per process). The projection
 into the unified 351-taxel space is the embodiment's (:mod:`ttp_rl.spaces.tactile`) and happens
 in :class:`~ttp_rl.envs.env.ManiSkillTactileEnv`.
+
+The pads' geometry (:class:`TactilePadConfig`, :func:`panda_gel_pads`) lives in
+:mod:`ttp_rl.envs.pads` and the per-contact force and taxel-weight helpers in
+:mod:`ttp_rl.envs.contact_forces`; both names are re-exported here.
 """
 
 from __future__ import annotations
@@ -34,7 +38,15 @@ import_sapien()  # before mani_skill imports sapien
 
 from mani_skill.sensors.base_sensor import BaseSensor, BaseSensorConfig  # noqa: E402
 
+from ttp_rl.envs.contact_forces import (  # noqa: E402
+    BoxPatchWeights,
+    loaded_points,
+    nearest_taxel_weights,
+    pads_load_on_body,
+    world_to_pad,
+)
 from ttp_rl.envs.gel_pad import GelPadModel, PiezoArrayModel, pad_grid  # noqa: E402
+from ttp_rl.envs.pads import TactilePadConfig, panda_gel_pads  # noqa: E402
 
 __all__ = [
     "TactilePadConfig",
@@ -44,60 +56,14 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class TactilePadConfig:
-    """One sensing surface rigidly attached to a link.
-
-    Args:
-        link_name: the articulation link that carries the pad.
-        origin: pad centre in the link frame (m), on the sensing surface.
-        normal: outward unit normal of the surface in the link frame (points at what it touches).
-        u_axis: unit in-plane axis in the link frame (the grid's columns run along it); the
-            ``v`` axis is ``normal x u``.
-        size: extent ``(u, v)`` of the sensing area (m).
-        thickness_tol: points farther than this from the surface plane (m) are not on the pad
-            (contacts on other faces of the link).
-        shape_index: index of the link's collision shape that carries the pad (``None``: all of
-            the link's shapes); contacts on other shapes are not sensed.
-    """
-
-    link_name: str
-    origin: tuple[float, float, float]
-    normal: tuple[float, float, float]
-    u_axis: tuple[float, float, float]
-    size: tuple[float, float]
-    thickness_tol: float = 2.0e-3
-    shape_index: int | None = None
-
-
-def panda_gel_pads() -> tuple[TactilePadConfig, TactilePadConfig]:
-    """The Franka (panda) fingers' inner faces as DM-Tac-like gel pads: (left, right).
-
-    Geometry from the panda_v2 URDF bundled with ManiSkill: the fingertip collision box (the
-    finger link's 4th shape) spans
-    ``x in +-8.75 mm``, ``z in 45.25 +- 9.25 mm`` and its inner face lies on ``y = 0`` of each
-    finger frame (normal ``-y`` on the left finger, ``+y`` on the right one). Pad 0 (left finger)
-    is mapped to the thumb, pad 1 (right finger) to the index finger by the gripper projector.
-    """
-    common = dict(origin=(0.0, 0.0, 0.04525), size=(0.0175, 0.0185), shape_index=3)
-    # v = normal x u runs from the finger's base to its tip on both pads (row 0 at the base)
-    return (
-        TactilePadConfig(
-            "panda_leftfinger", normal=(0.0, -1.0, 0.0), u_axis=(1.0, 0.0, 0.0), **common
-        ),
-        TactilePadConfig(
-            "panda_rightfinger", normal=(0.0, 1.0, 0.0), u_axis=(-1.0, 0.0, 0.0), **common
-        ),
-    )
-
-
 @dataclass
 class ContactTactileSensorConfig(BaseSensorConfig):
     """Configuration of a :class:`ContactTactileSensor` (a ManiSkill ``BaseSensorConfig``).
 
     Args:
         uid: sensor name.
-        pads: the sensing surfaces, in the order of the native ``P`` axis.
+        pads: the sensing surfaces (:class:`~ttp_rl.envs.pads.TactilePadConfig`), in the order
+            of the native ``P`` axis.
         kind: ``"gripper_gel_pad"`` (indentation, :class:`GelPadModel`) or ``"piezo_array"``
             (pressure, :class:`PiezoArrayModel`).
         grid: ``(H, W)`` taxels per pad.
@@ -180,9 +146,10 @@ class ContactTactileSensor(BaseSensor):
         self._taxels = self._origins[:, None] + np.einsum(
             "kc,pcj->pkj", self._uv, self._frames[:, 1:]
         )  # [P, HW, 3] taxel centres in the link frames
-        self._taxels_t = np.ascontiguousarray(self._taxels.transpose(0, 2, 1))  # [P, 3, HW]
-        self._gravity = np.asarray(config.gravity, np.float64)  # [3]
+        self._axes = [tuple(map(tuple, f.tolist())) for f in self._frames]  # per pad (n, u, v)
+        self._box_weights = BoxPatchWeights(self._taxels, config.patch_reach, config.cache_tol)
         self._inv_dt = 1.0 / float(scene.timestep)  # impulse (N s) -> force (N) per sim step
+        self._min_force = config.min_impulse * self._inv_dt  # (N) a loaded point's least force
         self.generator = torch.Generator().manual_seed(config.seed)
         self.setup()
 
@@ -199,7 +166,7 @@ class ContactTactileSensor(BaseSensor):
         self._components = [link._objs[0] for link in self._links]
         self._pad_of: dict[int, list[int]] = {}  # id(collision shape) -> pads it carries
         self._keep = []  # the shape objects, so their ids stay valid
-        self._shapes: dict[int, tuple] = {}  # id(shape) -> (shape, half size, local pose)
+        self._box_weights.forget_shapes()
         for i, (pad, comp) in enumerate(zip(self.config.pads, self._components, strict=True)):
             shapes = comp.get_collision_shapes()
             if pad.shape_index is not None:
@@ -221,41 +188,37 @@ class ContactTactileSensor(BaseSensor):
         self._field = torch.zeros(1, p, *self.config.grid)
         self._force = torch.zeros(1, p, 3)
         self._num_points = torch.zeros(1, p, dtype=torch.long)
-        self._prev_vel: dict[int, tuple[object, np.ndarray]] = {}  # id(body) -> (body, vel)
-        self._weight_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._prev_vel: dict[int, tuple[object, tuple]] = {}  # id(body) -> (body, vel (3 floats))
+        self._box_weights.clear()
         self.contacts = []
+        self.rest_contacts = []
 
     # -- reading -------------------------------------------------------------------------------
-    def _shape_info(self, shape) -> tuple[object, np.ndarray | None, object]:
-        """``(shape, half size [3] or None, local pose)`` of a collision shape, cached by id.
+    def _to_pad(self, i: int, f: tuple[float, float, float]) -> tuple[float, float, float]:
+        """A world vector ``f`` in pad ``i``'s frame ``(n, u, v)`` (:func:`world_to_pad`)."""
+        return world_to_pad(self._link_q[i], self._axes[i], f)
 
-        SAPIEN hands out a new Python wrapper (and id) for a shape each time it reports a contact
-        unless one is alive: the cache keeps it alive, so the ids (and the patch-weight cache
-        keyed by them) stay valid from one step to the next.
+    def _pressure(self) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """Contact pressure maps ``[1, P, H, W]`` (Pa, float32), net forces ``[P, 3]`` (pad
+        frame, N) and point counts (``P`` ints) from the current contacts.
+
+        One pass over the contacts sorts them into those on a pad and the rest; each pad contact's
+        loaded points are summed into its force, which is resolved in the frames of the pads it
+        touches and spread over their taxels (:class:`BoxPatchWeights`).
         """
-        info = self._shapes.get(id(shape))
-        if info is None:
-            half = getattr(shape, "half_size", None)
-            half = None if half is None else np.asarray(half, np.float64)
-            info = self._shapes[id(shape)] = (shape, half, shape.local_pose)
-        return info
-
-    def _pressure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Contact pressure maps ``[P, H*W]`` (Pa), net forces ``[P, 3]`` (pad frame, N) and
-        point counts ``[P]`` from the current contacts.
-
-        One pass over the contacts sorts them into those on a pad (``touching``) and the rest;
-        the points of all touching contacts are then filtered and summed as arrays.
-        """
-        cfg = self.config
         p, hw = self._taxels.shape[:2]
-        pressure = np.zeros((p, hw))
-        net = np.zeros((p, 3))
-        counts = np.zeros(p, np.int64)
+        pressure = np.zeros((1, p, *self.config.grid), np.float32)  # the field model's input
+        flat = pressure.reshape(p, hw)  # a view
+        net = [[0.0, 0.0, 0.0] for _ in range(p)]  # per pad (n, u, v): on the pad
+        counts = [0] * p
         contacts = self.scene.px.get_contacts()
         self.contacts = contacts  # the last read contacts, for the task's own metrics
-        pad_of = self._pad_of
-        touching, rest = [], []  # (contact, pads, side, points); contacts not on a pad
+        self.rest_contacts = rest = []  # those of them not on a pad
+        pad_of, inv_dt = self._pad_of, self._inv_dt
+        max_sep, min_force = self.config.max_separation, self._min_force
+        poses = None  # the pads' link poses, read at the first loaded contact
+        # (contact, side of the pad, pad, press (N), loaded points)
+        active: list[tuple[object, int, int, float, list]] = []
         for contact in contacts:
             s0, s1 = contact.shapes
             hit, side = pad_of.get(id(s0)), 0
@@ -264,179 +227,84 @@ class ContactTactileSensor(BaseSensor):
                 if hit is None:
                     rest.append(contact)
                     continue
-            points = contact.points
-            if points:
-                touching.append((contact, hit, side, points))
-        if not touching:
-            return pressure, net, counts
-        inv_dt = self._inv_dt
-        starts, n = [], 0  # [C] first point of each contact
-        for t in touching:
-            starts.append(n)
-            n += len(t[3])
-        sep = np.fromiter((pt.separation for t in touching for pt in t[3]), np.float64, n)  # [N]
-        imp = np.asarray([pt.impulse for t in touching for pt in t[3]], np.float64)  # [N, 3]
-        for t, a in zip(touching, starts, strict=True):
-            if t[2]:  # the pad is the contact's second body: its impulse points the other way
-                imp[a : a + len(t[3])] *= -1.0
-        imp *= inv_dt  # [N, 3] force on the pad (N)
-        on = sep <= cfg.max_separation  # [N] not speculative
-        mag = np.abs(imp)  # [N, 3]
-        real = on & (mag[:, 0] + mag[:, 1] + mag[:, 2] >= cfg.min_impulse * inv_dt)  # [N] loaded
-        if not real.any():
-            return pressure, net, counts  # speculative points only: no force
-        force = np.add.reduceat(imp * real[:, None], starts)  # [C, 3] per contact
-        n_real = np.add.reduceat(real.astype(np.int64), starts)  # [C]
-        frames = self._world_frames()  # [P, 3, 3]
-        pair_c = [c for c, t in enumerate(touching) for _ in t[1]]  # [K] contact of each pair
-        pair_i = [i for t in touching for i in t[1]]  # [K] pad of each pair
-        f_pad = (frames[pair_i] @ force[pair_c][:, :, None])[:, :, 0]  # [K, 3] (n, u, v)
-        np.add.at(net, pair_i, f_pad)  # in contact order
-        press = -f_pad[:, 0]  # [K] > 0 when the object pushes into the pad
-        active = [k for k in range(len(pair_i)) if n_real[pair_c[k]] and press[k] > 0]
+            sign = -inv_dt if side else inv_dt
+            loaded, force = loaded_points(contact.points, sign, max_sep, min_force)
+            if not loaded:
+                continue  # speculative points only: no force
+            if poses is None:
+                poses = self._read_link_poses()
+            for i in hit:
+                fn, fu, fv = self._to_pad(i, force)
+                acc = net[i]
+                acc[0], acc[1], acc[2] = acc[0] + fn, acc[1] + fu, acc[2] + fv
+                if fn < 0:  # the object pushes into the pad with -fn > 0
+                    active.append((contact, side, i, -fn, loaded))
         if active:
             held: dict[int, tuple[object, list[tuple[int, float]]]] = {}
-            others = [(touching[pair_c[k]], pair_i[k]) for k in active]
-            weights = self._patch_weights(
-                [i for _, i in others],
-                [t[0].shapes[1 - t[2]] for t, _ in others],
-                [t[0].bodies[1 - t[2]] for t, _ in others],
-            )
+            others = [(a[0].shapes[1 - a[1]], a[0].bodies[1 - a[1]]) for a in active]
+            weights = self._box_weights([a[2] for a in active], others, self._link_poses)
             scale = self.model.cell_area
-            for (t, i), k, w in zip(others, active, weights, strict=True):
-                if w is None or not w.any():  # not a box, or no taxel within reach: points
-                    a, b = starts[pair_c[k]], starts[pair_c[k]] + len(t[3])
-                    w = self._point_weights(i, frames[i], t[3], real[a:b], imp[a:b])
-                total = w.sum()
-                if total <= 0:
-                    continue
-                pressure[i] += w * (press[k] / (total * scale))
-                counts[i] += int(n_real[pair_c[k]])
-                body = t[0].bodies[1 - t[2]]
-                held.setdefault(id(body), (body, []))[1].append((i, float(press[k])))
-            if held and cfg.shear_from_dynamics:
-                self._reconstruct_shear(rest, held, net, frames, inv_dt)
-        net[:, 0] *= -1.0  # normal component > 0 when pressing
-        return pressure, net, counts
+            for (_, _, i, press, loaded), (_, body), wt in zip(
+                active, others, weights, strict=True
+            ):
+                w, total = (None, 0.0) if wt is None else wt
+                if total == 0.0:  # not a box, or no taxel within reach: the points
+                    w = self._point_weights(i, loaded)
+                    total = float(w.sum())
+                    if total <= 0:
+                        continue
+                flat[i] += w * (press / (total * scale))
+                counts[i] += len(loaded)
+                held.setdefault(id(body), (body, []))[1].append((i, press))
+            if held and self.config.shear_from_dynamics:
+                self._reconstruct_shear(rest, held, net, inv_dt)
+        net_out = np.array(net)  # [P, 3]
+        net_out[:, 0] *= -1.0  # normal component > 0 when pressing
+        return pressure, net_out, counts
 
-    def _reconstruct_shear(self, rest, held, net, frames, inv_dt) -> None:
+    def _reconstruct_shear(self, rest, held, net: list, inv_dt: float) -> None:
         """Replace the pads' tangential forces by the held bodies' momentum balance.
 
         PhysX contact reports carry normal impulses only (no friction), so the load a grasp
         carries tangentially (e.g. a plug jammed against a socket) is invisible in them. For
         each dynamic body on the pads: ``F_pads = m a - m g - F_other`` (``F_other``: the forces
         of its contacts in ``rest``, those not on a pad), split between the pads in proportion to
-        their normal forces.
+        their normal forces. Python floats throughout (3-vectors).
         """
         cfg = self.config
-        g = self._gravity
+        max_sep, dt, prev_vel = cfg.max_separation, cfg.control_dt, self._prev_vel
         for key, (body, pads) in held.items():
-            mass = getattr(body, "mass", None)
-            if mass is None or getattr(body, "kinematic", False):
+            load = pads_load_on_body(body, key, rest, prev_vel, max_sep, inv_dt, dt, cfg.gravity)
+            if load is None:
                 continue  # static / kinematic bodies: their load is not a grasp's
-            other = np.zeros(3)
-            for contact in rest:
-                b0, b1 = contact.bodies
-                if id(b0) == key:
-                    sign = inv_dt
-                elif id(b1) == key:
-                    sign = -inv_dt
-                else:
-                    continue
-                for pt in contact.points:
-                    if pt.separation <= cfg.max_separation:
-                        other += np.asarray(pt.impulse, np.float64) * sign
-            vel = np.asarray(body.linear_velocity, np.float64)
-            prev = self._prev_vel.get(key, (body, vel))[1]
-            self._prev_vel[key] = (body, vel)  # the body is kept alive: its id stays its own
-            acc = (vel - prev) / cfg.control_dt
-            on_body = mass * acc - mass * g - other  # what the pads exert on the body
+            bx, by, bz = load  # what the pads exert on the body
             total = sum(press for _, press in pads)
             for i, press in pads:
-                f = -on_body * (press / total)  # on pad i, world frame
-                net[i, 1:] = frames[i][1:] @ f
+                s = press / total
+                _, net[i][1], net[i][2] = self._to_pad(i, (-bx * s, -by * s, -bz * s))
 
-    def _point_weights(self, i, frame, points, real, forces) -> np.ndarray:
-        """Normal force of each real point of one contact on its nearest taxel ``[H*W]``
-        (off-face points: none). ``points``: the contact's ``n`` points; ``real [n]``: those
-        that carry force; ``forces [n, 3]``: their forces on the pad (N, world)."""
-        w = np.zeros(self._taxels.shape[1])
-        pos = np.asarray([pt.position for pt in points], np.float64)[real]  # [r, 3]
-        local = (pos - self._centre_world[i]) @ frame.T  # [r, 3] (n, u, v)
-        press = np.maximum(-(forces[real] @ frame[0]), 0.0)  # [r]
-        on_face = np.abs(local[:, 0]) <= self.config.pads[i].thickness_tol
-        for uv, f in zip(local[on_face, 1:], press[on_face], strict=True):
-            w[np.argmin(((self._uv - uv) ** 2).sum(-1))] += f
-        return w
+    def _point_weights(self, i: int, loaded: list) -> np.ndarray:
+        """Normal force of each loaded point of one contact on pad ``i``'s nearest taxel
+        ``[H*W]`` (:func:`nearest_taxel_weights`; ``loaded``: the contact's loaded points)."""
+        mat = self._link_poses[i].to_transformation_matrix()  # [4, 4] link -> world
+        tol = self.config.pads[i].thickness_tol
+        return nearest_taxel_weights(mat, self._frames[i], self._origins[i], self._uv, loaded, tol)
 
-    def _world_frames(self) -> np.ndarray:
-        """Pad frames ``[P, 3 (n, u, v), 3]`` in the world (caches the links' poses)."""
+    def _read_link_poses(self) -> list:
+        """Read (and cache) the pads' link poses and their ``(w, x, y, z)`` quaternions."""
         self._link_poses = [comp.entity_pose for comp in self._components]
-        mats = np.array(
-            [pose.to_transformation_matrix() for pose in self._link_poses], np.float64
-        )  # [P, 4, 4] link -> world
-        rot = mats[:, :3, :3]
-        self._centre_world = (rot @ self._origins[:, :, None])[:, :, 0] + mats[:, :3, 3]  # [P, 3]
-        return self._frames @ rot.transpose(0, 2, 1)  # [P, 3 (n, u, v), 3] world axes
-
-    def _patch_weights(self, pads: list[int], shapes: list, bodies: list) -> list:
-        """Per-taxel contact weights ``[H*W]`` of pad ``pads[k]`` against box ``shapes[k]`` of
-        ``bodies[k]``, for each ``k`` (None where the shape is not a box).
-
-        A taxel's weight grows linearly from 0 at ``patch_reach`` metres from the box surface to
-        1 on it (more when penetrating), so a flat face pressed on the pad loads the whole
-        overlap and an edge loads a line, as a gel pad images them. Weights are reused while the
-        pad and the box move less than ``cache_tol`` relative to each other; the others are
-        computed for all pairs at once.
-        """
-        out: list = [None] * len(pads)
-        todo = []  # (k, key, rel [4, 4], half [3])
-        tol = self.config.cache_tol
-        for k, (i, shape, body) in enumerate(zip(pads, shapes, bodies, strict=True)):
-            shape, half, local = self._shape_info(shape)
-            if half is None:
-                continue
-            box_pose = body.entity_pose * local
-            rel = (box_pose.inv() * self._link_poses[i]).to_transformation_matrix()  # link->box
-            key = (i, id(shape))
-            cached = self._weight_cache.get(key)
-            if cached is not None and np.abs(cached[0] - rel).max() < tol:
-                out[k] = cached[1]  # the pad and the box have not moved relative to each other
-            else:
-                todo.append((k, key, rel, half))
-        if todo:
-            # component-major [K, 3, HW] arrays: numpy reduces a size-3 last axis slowly
-            rel = np.array([t[2] for t in todo], np.float64)  # [K, 4, 4] link -> box
-            half = np.array([t[3] for t in todo])  # [K, 3]
-            q = rel[:, :3, :3] @ self._taxels_t[[t[1][0] for t in todo]]  # [K, 3, HW] box axes
-            q += rel[:, :3, 3:]  # [K, 3, HW] taxels in the box frame
-            np.abs(q, out=q)
-            q -= half[:, :, None]  # [K, 3, HW] per-axis excess over the half size
-            x, y, z = q[:, 0], q[:, 1], q[:, 2]  # [K, HW] each
-            inside = np.minimum(np.maximum(np.maximum(x, y), z), 0.0)  # [K, HW]
-            np.maximum(q, 0.0, out=q)
-            q *= q
-            sdf = np.sqrt(x + y + z) + inside  # [K, HW] signed distance to the box
-            reach = self.config.patch_reach
-            weights = np.maximum((reach - sdf) * (1.0 / reach), 0.0)  # [K, HW]
-            for (k, key, r, _), w in zip(todo, weights, strict=True):
-                self._weight_cache[key] = (r, w)
-                out[k] = w
-        return out
+        self._link_q = [pose.q.tolist() for pose in self._link_poses]
+        return self._link_poses
 
     def capture(self) -> None:
         """Read the current contacts into native readings (call once per control step)."""
         pressure, net, counts = self._pressure()
-        if counts.any():
-            grid = self.config.grid
-            p_t = torch.from_numpy(pressure.astype(np.float32)).view(1, -1, *grid)  # [1, P, H, W]
-            self._field = self.model(p_t, generator=self.generator)
-        elif self.config.noise_std > 0:
-            self._field = self.model(torch.zeros_like(self._field), generator=self.generator)
+        if self.config.noise_std > 0 or any(counts):
+            self._field = self.model.read(pressure, generator=self.generator)  # [1, P, H, W]
         else:
-            self._field = torch.zeros_like(self._field)
-        self._force = torch.from_numpy(net.astype(np.float32))[None]  # [1, P, 3]
-        self._num_points = torch.from_numpy(counts)[None]  # [1, P]
+            self._field = torch.zeros_like(self._field)  # no load, no noise: exactly zero
+        self._force = torch.from_numpy(net.astype(np.float32)[None])  # [1, P, 3]
+        self._num_points = torch.from_numpy(np.array([counts], np.int64))  # [1, P]
 
     def get_obs(self, **kwargs) -> dict[str, torch.Tensor]:
         """The last captured readings: ``field [1, P, H, W]``, ``force [1, P, 3]``,

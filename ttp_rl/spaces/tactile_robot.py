@@ -17,22 +17,26 @@ kind                          reading                                       clas
 ``"none"``                    (no sensor)                                   NoTactileSensor
 ============================  ============================================  =====================
 
-Sensor grids map onto taxels through the layout's uv (:func:`~ttp_rl.spaces.taxels.group_uv`):
-grid rows run along ``u`` (row 0 at the proximal end: the wrist for the palm, the finger base for
-a finger pad), columns along ``v`` (column 0 on the radial / thumb side). Readings in another
-orientation must be flipped by the caller. Each taxel takes the area-weighted mean of the cells
-its footprint (a square of side ``1 / sqrt(n)`` in the uv square of the ``n`` taxels mapped)
-overlaps, so every taxel of a mapped region gets a value.
+Sensor grids map onto taxels through the layout's uv: grid rows run along ``u`` (row 0 at the
+proximal end), columns along ``v`` (column 0 on the radial / thumb side); readings in another
+orientation must be flipped by the caller. The projectors' base classes and the grid machinery
+(:func:`~ttp_rl.spaces.tactile_grid.grid_to_taxel_weights`, re-exported here) are in
+:mod:`ttp_rl.spaces.tactile_grid`.
 """
 
 from __future__ import annotations
 
-import math
-
+import numpy as np
 import torch
 from torch import nn
 
 from ttp_rl.spaces.tactile import check_range, check_tensor, saturate, vertices_to_taxels
+from ttp_rl.spaces.tactile_grid import (
+    _GridProjector,
+    _numpy_ready,
+    _Projector,
+    grid_to_taxel_weights,
+)
 from ttp_rl.spaces.taxels import TaxelLayout, group_uv
 
 __all__ = [
@@ -74,56 +78,6 @@ INSPIRE_GRIDS: dict[str, tuple[int, int, tuple[str, ...]]] = {
 INSPIRE_NUM_CELLS: int = sum(r * c for r, c, _ in INSPIRE_GRIDS.values())
 
 
-def grid_to_taxel_weights(
-    layout: TaxelLayout, regions: tuple[str, ...], rows: int, cols: int
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The area-weighted map from a ``rows x cols`` grid on ``regions`` to their taxels.
-
-    Args:
-        layout: the taxel layout.
-        regions: regions of one group the grid covers (their joint uv square).
-        rows, cols: grid size; rows along ``u``, columns along ``v``.
-
-    Returns:
-        ``(index, weights)``: long ``[n]`` taxel indices and float ``[n, rows * cols]`` with rows
-        summing to 1 (taxel value = ``weights @ cells.flatten()``).
-    """
-    index, uv = group_uv(layout, regions)  # [n], [n, 2]
-    half = 0.5 / math.sqrt(index.numel())
-    lo = (uv - half).clamp(0.0, 1.0)  # [n, 2] footprint, clipped to the uv square
-    hi = (uv + half).clamp(0.0, 1.0)
-
-    def overlap(a0: torch.Tensor, a1: torch.Tensor, k: int) -> torch.Tensor:
-        edges = torch.linspace(0.0, 1.0, k + 1, dtype=uv.dtype)
-        return (
-            torch.minimum(a1[:, None], edges[None, 1:])
-            - torch.maximum(a0[:, None], edges[None, :-1])
-        ).clamp_min(0.0)  # [n, k]
-
-    area = (
-        overlap(lo[:, 0], hi[:, 0], rows)[:, :, None] * overlap(lo[:, 1], hi[:, 1], cols)[:, None]
-    )
-    weights = area.reshape(index.numel(), rows * cols)  # [n, rows * cols]
-    return index, weights / weights.sum(-1, keepdim=True)
-
-
-class _Projector(nn.Module):
-    """Base: holds ``coverage`` (bool ``[351]``), ``available`` and ``validate`` (check values for
-    NaN/inf and range: one host sync per call; shapes are always checked)."""
-
-    available: bool = True
-    kind: str = ""
-
-    def __init__(self, layout: TaxelLayout, *, validate: bool = True) -> None:
-        super().__init__()
-        self.validate = validate
-        self.num_taxels = layout.num_taxels
-        self.register_buffer("coverage", torch.zeros(layout.num_taxels, dtype=torch.bool))
-
-    def _empty(self, like: torch.Tensor, batch: torch.Size) -> torch.Tensor:
-        return like.new_zeros((*batch, self.num_taxels))  # [*B, 351]
-
-
 class MANOSurfaceProjector(_Projector):
     """Per-vertex signal on the MANO mesh -> taxels (:func:`vertices_to_taxels`).
 
@@ -146,27 +100,6 @@ class MANOSurfaceProjector(_Projector):
     def forward(self, reading: torch.Tensor) -> torch.Tensor:
         """``reading`` float ``[*B, 778]`` in [0, 1] -> ``[*B, 351]``."""
         return vertices_to_taxels(reading, self.layout, reduce=self.reduce, validate=self.validate)
-
-
-class _GridProjector(_Projector):
-    """Maps named ``rows x cols`` grids onto their regions' taxels."""
-
-    def _add_grid(self, layout: TaxelLayout, name: str, rows: int, cols: int, regions) -> None:
-        index, weights = grid_to_taxel_weights(layout, tuple(regions), rows, cols)
-        if bool(self.coverage[index].any()):
-            raise ValueError(f"grid {name!r}: regions {regions!r} already mapped by another grid")
-        self.coverage[index] = True
-        self.register_buffer(f"_index_{len(self._grids)}", index)
-        self.register_buffer(f"_weights_{len(self._grids)}", weights.float())
-        self._grids.append((name, rows, cols))
-
-    def _project(self, cells: list[torch.Tensor], batch: torch.Size) -> torch.Tensor:
-        out = self._empty(cells[0], batch)  # [*B, 351]
-        for k, flat in enumerate(cells):  # flat: [*B, rows * cols]
-            index = getattr(self, f"_index_{k}")
-            weights = getattr(self, f"_weights_{k}").to(flat.dtype)
-            out[..., index] = flat @ weights.T  # [*B, n]
-        return out
 
 
 class InspirePiezoProjector(_GridProjector):
@@ -193,6 +126,7 @@ class InspirePiezoProjector(_GridProjector):
         self._grids: list[tuple[str, int, int]] = []
         for name, (rows, cols, regions) in INSPIRE_GRIDS.items():
             self._add_grid(layout, name, rows, cols, regions)
+        self._build_dense()
 
     def split_flat(self, reading: torch.Tensor) -> dict[str, torch.Tensor]:
         """Split a flat ``[*B, 1062]`` reading into the named ``[*B, rows, cols]`` grids."""
@@ -233,8 +167,8 @@ class InspirePiezoProjector(_GridProjector):
                 )
             if self.validate:
                 check_range(f"reading[{name!r}]", g, 0.0, self.full_scale)
-            cells.append(g.flatten(-2) / self.full_scale)  # [*B, rows * cols]
-        return self._project(cells, batch)
+            cells.append(g.flatten(-2))  # [*B, rows * cols]
+        return self._project(torch.cat(cells, -1) / self.full_scale)  # [*B, 1062] -> [*B, 351]
 
 
 class FingertipForceProjector(_Projector):
@@ -350,16 +284,22 @@ class GripperPadProjector(_GridProjector):
         self._grids: list[tuple[str, int, int]] = []
         for k, regions in enumerate(pad_regions):
             self._add_grid(layout, f"pad{k}", *self.pad_shape, regions)
+        self._build_dense()
 
     def forward(self, reading: torch.Tensor) -> torch.Tensor:
         """``reading`` float ``[*B, 2, H, W]`` indentation depth (m, >= 0) -> ``[*B, 351]``."""
         h, w = self.pad_shape
-        expected = f"[*B, 2, {h}, {w}]"
-        check_tensor("indentation", reading, (2, h, w), expected=expected, finite=self.validate)
+        if self.validate or not (
+            type(reading) is torch.Tensor and reading.shape[-3:] == (2, h, w)
+        ):  # the shape check, on a plain tensor without the error text's cost
+            expected = f"[*B, 2, {h}, {w}]"
+            check_tensor("indentation", reading, (2, h, w), expected=expected, finite=self.validate)
         if self.validate:
             check_range("indentation", reading, 0.0, None)
-        value = saturate(reading, self.depth_ref).flatten(-2)  # [*B, 2, H * W]
-        return self._project([value[..., 0, :], value[..., 1, :]], reading.shape[:-3])
+        if _numpy_ready(reading):  # the same values as the torch path, to float rounding
+            value = np.expm1(reading.numpy() / -self.depth_ref)  # -saturate(): [*B, 2, H, W]
+            return self._project_numpy(value.reshape(*value.shape[:-3], -1), negated=True)
+        return self._project(saturate(reading, self.depth_ref).flatten(-3))  # [*B, 2 * H * W]
 
 
 class NoTactileSensor(_Projector):

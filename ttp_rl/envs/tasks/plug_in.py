@@ -8,6 +8,7 @@ docstring for the task definition. Importing this module imports sapien / mani_s
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 from ttp_rl.envs.vulkan import check_assets, import_sapien
@@ -21,10 +22,10 @@ from mani_skill.envs.utils import randomization  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
 from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
+from ttp_rl.envs.pads import panda_gel_pads  # noqa: E402
 from ttp_rl.envs.tactile_sensor import (  # noqa: E402
     ContactTactileSensor,
     ContactTactileSensorConfig,
-    panda_gel_pads,
 )
 
 __all__ = ["TactilePlugInEnv", "TactilePlugInOODEnv", "PLUG_IN_INSTRUCTION"]
@@ -34,9 +35,15 @@ PLUG_IN_INSTRUCTION = "insert the plug into the socket"
 _GRIP_OFFSET = (-0.02, 0.0, 0.0)
 
 
-def _raw(pose) -> torch.Tensor:
-    """``[1, 7]`` (p, wxyz q) of a sapien pose."""
-    return torch.from_numpy(np.concatenate([pose.p, pose.q]).astype(np.float32))[None]
+def _raw_np(pose) -> np.ndarray:
+    """float32 ``[1, 7]`` (p, wxyz q) of a sapien pose."""
+    return np.concatenate((pose.p, pose.q))[None].astype(np.float32, copy=False)
+
+
+def _one(value, dtype=np.float32) -> torch.Tensor:
+    """``[1]`` tensor of a Python scalar (ManiSkill's env batch of one; via numpy: cheaper than
+    ``torch.tensor``, the same value)."""
+    return torch.from_numpy(np.array((value,), dtype))
 
 
 def _yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
@@ -170,10 +177,13 @@ class TactilePlugInEnv(PlugChargerEnv):
     # -- episode -------------------------------------------------------------------------------
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         super()._initialize_episode(env_idx, options)  # table, robot rest pose, socket pose, goal
-        with torch.device(self.device):
+        # ManiSkill's device context, unless it is torch's default already (a torch function
+        # mode: it would only add a dispatch to each of the ops below)
+        same = torch.get_default_device() == torch.device(self.device)
+        with contextlib.nullcontext() if same else torch.device(self.device):
             b = len(env_idx)
-            if self.occlude_contact:
-                self.occluder.set_pose(self.receptacle.pose * sapien.Pose(p=[0, 0, 0.07]))
+            if self.occlude_contact:  # visual only: sapien's pose product is enough
+                self.occluder.set_pose(self.receptacle._objs[0].pose * sapien.Pose(p=[0, 0, 0.07]))
             # plug pose: in front of the socket mouth, along the goal's x axis
             goal_p, goal_q = self.goal_pose.p, self.goal_pose.q  # [b, 3], [b, 4]
             goal_yaw = 2 * torch.atan2(goal_q[:, 3], goal_q[:, 0])
@@ -199,6 +209,9 @@ class TactilePlugInEnv(PlugChargerEnv):
             self.agent.robot.set_qpos(qpos)
             self.agent.robot.set_qvel(torch.zeros_like(qpos))
         self._goal_sp = self.goal_pose.sp
+        # the panda's base is fixed: its inverse pose and the goal in its frame hold all episode
+        self._root_inv = self.agent.robot.root._objs[0].entity_pose.inv()
+        self._goal_raw = _raw_np(self._root_inv * self._goal_sp)  # [1, 7]
         self.tactile.reset(seed=None if options is None else options.get("tactile_seed"))
 
     def _solve_grasp_ik(self, tcp_world: Pose) -> torch.Tensor:
@@ -224,35 +237,36 @@ class TactilePlugInEnv(PlugChargerEnv):
         self.tactile.capture()
 
     def evaluate(self):
-        # CPU physics, one env: sapien's C++ poses are much cheaper than batched torch poses
+        # CPU physics, one env: sapien's C++ poses and numpy are much cheaper than batched torch
+        # poses; each entry is one new [1]-batched tensor
         plug = self.charger._objs[0].pose
         goal = self._goal_sp
         rel = goal.inv() * plug
-        dist = float(np.linalg.norm(plug.p - goal.p))
+        d = plug.p - goal.p  # [3] float32
+        dist = float(np.sqrt(d.dot(d)))  # = np.linalg.norm(d)
         angle = 2.0 * math.acos(min(1.0, abs(float(rel.q[0]))))
         angle = min(angle, 2 * math.pi - angle)
-        pads = self.tactile.get_obs()
-        root_inv = self.agent.robot.root._objs[0].entity_pose.inv()
+        force = self.tactile.get_obs()["force"]  # [1, 2, 3] per pad (normal, u, v)
         info = dict(
             # PlugCharger-v1's success test and metrics
-            obj_to_goal_dist=torch.tensor([dist]),
-            obj_to_goal_angle=torch.tensor([angle]),
-            success=torch.tensor([dist <= 5e-3 and angle <= 0.2]),
-            insertion_depth=torch.tensor([float(rel.p[0]) + self._peg_size[0] * 2]),
-            plug_socket_force=torch.tensor([self._plug_socket_force()]),
-            pad_force=pads["force"],
-            grasped=(pads["force"][:, :, 0] > 0.5).all(-1),
-            fail=torch.tensor([float(plug.p[2]) < self.drop_height]),
-            plug_pose=_raw(root_inv * plug),  # [1, 7] robot root frame
-            goal_pose=_raw(root_inv * goal),  # [1, 7] robot root frame
+            obj_to_goal_dist=_one(dist),
+            obj_to_goal_angle=_one(angle),
+            success=_one(dist <= 5e-3 and angle <= 0.2, np.bool_),
+            insertion_depth=_one(float(rel.p[0]) + self._peg_size[0] * 2),
+            plug_socket_force=_one(self._plug_socket_force()),
+            pad_force=force,
+            grasped=_one(all(f > 0.5 for f in force.numpy()[0, :, 0].tolist()), np.bool_),
+            fail=_one(float(plug.p[2]) < self.drop_height, np.bool_),
+            plug_pose=torch.from_numpy(_raw_np(self._root_inv * plug)),  # [1, 7] robot root frame
+            goal_pose=torch.from_numpy(self._goal_raw.copy()),  # [1, 7] robot root frame
         )
         return info
 
     def _plug_socket_force(self) -> float:
         """Norm of the contact force (N) between plug and socket at the last sim step."""
         plug, socket = self.charger._objs[0], self.receptacle._objs[0]
-        total = np.zeros(3)
-        for contact in self.tactile.contacts:
+        x = y = z = 0.0
+        for contact in self.tactile.rest_contacts:  # those not on the gel pads
             b0, b1 = contact.bodies
             if b0 is plug and b1 is socket:
                 sign = 1.0
@@ -261,8 +275,11 @@ class TactilePlugInEnv(PlugChargerEnv):
             else:
                 continue
             for pt in contact.points:
-                total += np.asarray(pt.impulse, np.float64) * sign
-        return float(np.linalg.norm(total)) / self.scene.timestep
+                ix, iy, iz = pt.impulse.tolist()
+                x, y, z = x + ix * sign, y + iy * sign, z + iz * sign
+        if x == y == z == 0.0:
+            return 0.0  # no plug-socket contact
+        return float(np.linalg.norm((x, y, z))) / self.scene.timestep
 
     def _get_obs_extra(self, info: dict):
         obs = super()._get_obs_extra(info)

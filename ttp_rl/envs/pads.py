@@ -1,0 +1,60 @@
+"""Pad geometry of :class:`~ttp_rl.envs.tactile_sensor.ContactTactileSensor`.
+
+:class:`TactilePadConfig` places one sensing surface on an articulation link (its centre,
+normal, in-plane axis, size, and the collision shape it belongs to); :func:`panda_gel_pads` gives
+the Franka (panda) gripper's two finger pads. Plain dataclasses: importing this module does not
+import sapien / mani_skill.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["TactilePadConfig", "panda_gel_pads"]
+
+
+@dataclass(frozen=True)
+class TactilePadConfig:
+    """One sensing surface rigidly attached to a link.
+
+    Args:
+        link_name: the articulation link that carries the pad.
+        origin: pad centre in the link frame (m), on the sensing surface.
+        normal: outward unit normal of the surface in the link frame (points at what it touches).
+        u_axis: unit in-plane axis in the link frame (the grid's columns run along it); the
+            ``v`` axis is ``normal x u``.
+        size: extent ``(u, v)`` of the sensing area (m).
+        thickness_tol: points farther than this from the surface plane (m) are not on the pad
+            (contacts on other faces of the link).
+        shape_index: index of the link's collision shape that carries the pad (``None``: all of
+            the link's shapes); contacts on other shapes are not sensed.
+    """
+
+    link_name: str
+    origin: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    u_axis: tuple[float, float, float]
+    size: tuple[float, float]
+    thickness_tol: float = 2.0e-3
+    shape_index: int | None = None
+
+
+def panda_gel_pads() -> tuple[TactilePadConfig, TactilePadConfig]:
+    """The Franka (panda) fingers' inner faces as DM-Tac-like gel pads: (left, right).
+
+    Geometry from the panda_v2 URDF bundled with ManiSkill: the fingertip collision box (the
+    finger link's 4th shape) spans
+    ``x in +-8.75 mm``, ``z in 45.25 +- 9.25 mm`` and its inner face lies on ``y = 0`` of each
+    finger frame (normal ``-y`` on the left finger, ``+y`` on the right one). Pad 0 (left finger)
+    is mapped to the thumb, pad 1 (right finger) to the index finger by the gripper projector.
+    """
+    common = dict(origin=(0.0, 0.0, 0.04525), size=(0.0175, 0.0185), shape_index=3)
+    # v = normal x u runs from the finger's base to its tip on both pads (row 0 at the base)
+    return (
+        TactilePadConfig(
+            "panda_leftfinger", normal=(0.0, -1.0, 0.0), u_axis=(1.0, 0.0, 0.0), **common
+        ),
+        TactilePadConfig(
+            "panda_rightfinger", normal=(0.0, 1.0, 0.0), u_axis=(-1.0, 0.0, 0.0), **common
+        ),
+    )
