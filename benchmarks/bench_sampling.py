@@ -36,7 +36,6 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from ttp_rl.modules import TTPConfig, make_fake_batch, make_ttp_policy
 from ttp_rl.modules.model import Observation
-from ttp_rl.modules.sampler import FlowSampler
 
 
 def _observation(policy, td) -> Observation:
@@ -118,9 +117,7 @@ def main() -> None:
     ratio = flops_u / flops_c
     modes = {"eager": _measure(sampler, model, obs, cfg, dtype, repeats)}
     if args.compile:
-        compiled = FlowSampler(model=model, num_steps=sampler.num_steps, chunk=sampler.chunk,
-                               action_dim=sampler.action_dim, num_hands=sampler.num_hands,
-                               num_taxels=sampler.num_taxels, compiled=True)
+        compiled = make_ttp_policy(cfg, tokenize=False, model=model, compiled=True).sampler
         modes["compiled"] = _measure(compiled, model, obs, cfg, dtype, repeats)
     for name, m in modes.items():
         m["efficiency"] = round(m["speedup"] / ratio, 3)

@@ -63,12 +63,11 @@ from ttp_rl.envs.env_state import (
     any_true,
     fault_flags,
     output_specs,
-    quat_to_axis_angle,
     split_info,
 )
 from ttp_rl.envs.step_mdp import OwnLayoutStepMDP, own_layout_any_done, own_layout_step
 
-__all__ = ["ManiSkillTactileEnv", "quat_to_axis_angle"]
+__all__ = ["ManiSkillTactileEnv"]
 
 logger = logging.getLogger(__name__)
 

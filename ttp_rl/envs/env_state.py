@@ -1,7 +1,7 @@
 """Per-step state and output helpers of :class:`~ttp_rl.envs.env.ManiSkillTactileEnv`.
 
 Holds the env's per-episode bookkeeping (:class:`Episode`: fault counters, the last finite
-readings, the cached SAPIEN objects the native state is read from), the quaternion conversions
+readings, the cached SAPIEN objects the native state is read from), the quaternion conversion
 of that state, the builders of the step's ``info`` entries and fault flags, and the specs of the
 env's outputs (:func:`output_specs`).
 
@@ -29,7 +29,6 @@ __all__ = [
     "axis_angle",
     "fault_flags",
     "output_specs",
-    "quat_to_axis_angle",
     "split_info",
 ]
 
@@ -70,16 +69,6 @@ def axis_angle(q) -> tuple[float, float, float]:
         return x * 2.0, y * 2.0, z * 2.0
     k = 2.0 * math.atan2(s, w) / s
     return x * k, y * k, z * k
-
-
-def quat_to_axis_angle(q: torch.Tensor) -> torch.Tensor:
-    """Axis-angle ``[*B, 3]`` of ``(w, x, y, z)`` unit quaternions ``[*B, 4]`` (angle in [0, pi])."""
-    q = torch.where(q[..., :1] < 0, -q, q)
-    xyz = q[..., 1:]
-    s = xyz.norm(dim=-1, keepdim=True)
-    angle = 2 * torch.atan2(s, q[..., :1])
-    scale = torch.where(s > 1e-8, angle / s.clamp_min(1e-12), torch.full_like(s, 2.0))
-    return xyz * scale
 
 
 class Episode:
