@@ -50,7 +50,8 @@ def _short_pretrain(cfg: DictConfig) -> Path:
         "deterministic": False, "device": cfg.device, "threads": cfg.threads,
         "train.steps": int(p.steps), "train.batch_size": int(p.batch_size),
         "train.eval_every": int(p.steps), "train.checkpoint_every": int(p.steps),
-        "eval.batches": 1, "eval.batch_size": int(p.batch_size),
+        "eval.batches": 1, "eval.batch_size": int(p.batch_size), "eval.num_samples": 1,
+        "train.compile": False,  # compiling costs more than it saves in a short run
         "model.preset": cfg.model.preset, "model.max_text_len": int(cfg.model.max_text_len),
         "model.understanding": cfg.model.understanding, "model.vlm_path": cfg.model.vlm_path,
     }

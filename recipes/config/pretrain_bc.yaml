@@ -39,7 +39,7 @@ hand:
   mano_dir: null       # folder with MANO_RIGHT.pkl / MANO_LEFT.pkl; null: the stand-in hand
 
 train:
-  steps: 400
+  steps: 800          # with compile: about 7 min of training here (the default run fits 10 min)
   batch_size: 16
   # The paper's 1e-4 is for fine-tuning a pre-initialised 2B VLM for 150k steps; the tiny model,
   # trained from scratch in a few hundred CPU steps, learns far too slowly with it (measured at
@@ -49,10 +49,11 @@ train:
   warmup_ratio: 0.05
   grad_clip: 1.0
   bf16: true           # bf16 autocast (AMX on this CPU; ignored where bf16 is unsupported)
+  compile: true        # torch.compile the model's training forward (~1.4x here; ~45 s to compile)
   lambda_act: 1.0
   lambda_tac: 1.0
   log_every: 10
-  eval_every: 200
+  eval_every: 0        # 0: validate at step 0 and at the end only (each ~45 s with eval.num_samples=5)
   checkpoint_every: 100
   find_unused_parameters: true  # DDP: MPG's anchor projections get no gradient (stop-grad on g),
                                # nor does the last query block's MLP (the answer reads only its K/V)
@@ -60,6 +61,9 @@ train:
 eval:
   batches: 4
   batch_size: 32
+  # samples per validation sample; every metric scores their element-wise median, the point
+  # forecast for absolute error (ttp_rl/eval/pretrain.py says why one sample is not scored)
+  num_samples: 5
   seed: 1234
 
 log:

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "pretrain_bc.py"
 SMALL = ["model.width=96", "model.expert_width=96", "model.depth=2", "train.batch_size=4",
          "eval.batches=1", "eval.batch_size=4", "train.log_every=1", "data.chunk=8",
-         "data.history=2", "data.stride=2"]
+         "data.history=2", "data.stride=2", "train.compile=false"]
 
 
 @pytest.fixture(scope="module")
@@ -59,11 +59,28 @@ def test_short_run_writes_metrics_and_checkpoint(dataset, tmp_path):
     assert verify.returncode == 0, verify.stderr
     for split in ("initial", "final"):
         for k in ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_error",
-                  "tactile_error_last_reading"):
+                  "tactile_error_last_reading", "tactile_error_one_sample"):
             assert isinstance(metrics[split][k], float) and metrics[split][k] >= 0.0, (split, k)
     assert metrics["steps"] == 3 and metrics["wall_s"] > 0
     assert (run_dir / "checkpoints" / "step_00000003" / "model.safetensors").exists()
     assert (run_dir / "logs").exists()
+
+
+@pytest.mark.slow
+def test_compiled_training_forward(dataset, tmp_path):
+    """The default train.compile=true: the compiled forward trains, and the checkpoint keeps the
+    eager model's parameter names (it loads into a fresh policy)."""
+    run_dir = tmp_path / "run"
+    args = [f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=2", "train.eval_every=0",
+            "train.checkpoint_every=0", *SMALL, "train.compile=true"]
+    _run(args)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["steps"] == 2 and metrics["last_train"]["loss_action"] > 0
+    saved = _weights(run_dir, 2)
+    from ttp_rl.modules import make_ttp_policy
+
+    fresh = make_ttp_policy(_recipe()._model_config(_compose(args)))
+    assert set(saved) == set(fresh.state_dict())
 
 
 def test_resume_after_kill_reproduces_uninterrupted_parameters(dataset, tmp_path):

@@ -19,6 +19,17 @@ hand model. Per (sample, chunk step, active hand) on the valid steps (``action_i
   (``tactile_error`` is absent when the policy has no tactile expert: the "w/o tac-pred" ablation.)
 
 A hand counts as active in a sample when its ``*_theta`` slot is in the sample's action mask.
+
+The scored forecast. The policy is a sampler: each call draws one chunk from its predictive
+distribution. With ``num_samples = N > 1`` every metric scores the element-wise median of N
+samples (of the normalised chunk, then decoded; of the touch on [0, 1]): the median is the point
+forecast that minimises the expected absolute error (Gneiting, "Making and evaluating point
+forecasts", JASA 2011), and a robust centre for the keypoint and angle errors.
+``tactile_error_one_sample`` keeps the error of the first sample alone. Why not score one sample:
+the readings are nearly binary, and where a taxel flips with probability ``p < 1/2`` a calibrated
+sample errs ``2 p (1 - p)`` on average while "no flip" (the last reading) errs ``p``, so a single
+sample of even a perfect model scores worse than repeating the last reading; the median of
+calibrated samples predicts the flip only where ``p > 1/2`` and never scores worse.
 """
 
 from __future__ import annotations
@@ -78,6 +89,7 @@ def evaluate_pretraining(
     hands: dict[str, HandModel],
     max_batches: int | None = None,
     delta_actions: bool = False,
+    num_samples: int = 1,
 ) -> dict[str, float]:
     """Run the policy on validation batches and return the metrics of the module docstring.
 
@@ -91,7 +103,11 @@ def evaluate_pretraining(
         max_batches: stop after this many batches.
         delta_actions: the batches' chunks are relative to the state
             (:mod:`ttp_rl.spaces.delta`); they are made absolute before scoring.
+        num_samples: samples N drawn per validation sample; the scored forecast is their
+            element-wise median (see the module docstring). 1: the single sample itself.
     """
+    if not (isinstance(num_samples, int) and num_samples >= 1):
+        raise ValueError(f"evaluate_pretraining: num_samples must be an int >= 1, got {num_samples!r}")
     human = embodiment_id(HUMAN_EMBODIMENT)
     adapter = get_embodiment(HUMAN_EMBODIMENT)
     sums: dict[str, torch.Tensor] = {}
@@ -109,9 +125,11 @@ def evaluate_pretraining(
         if not bool(is_human.any()):
             continue
         batch = batch[is_human]
-        out = policy(batch.clone(False))
+        # N calls, not one on the batch repeated N times: that is slower on a CPU (memory-bound)
+        outs = [policy(batch.clone(False)) for _ in range(num_samples)]
+        has_tac = keys.TACTILE_SAMPLE_KEY in outs[0].keys(include_nested=True)  # absent w/o tac-pred
         emb = batch.get(keys.EMBODIMENT_KEY)
-        pred = out.get(keys.ACTION_SAMPLE_KEY).float()
+        pred = _median([o.get(keys.ACTION_SAMPLE_KEY) for o in outs])  # [B, K, 200]
         true = batch.get(keys.ACTION_CHUNK_KEY).float()
         state = batch.get(keys.STATE_KEY).float()
         if action_normalizer is not None:
@@ -150,11 +168,21 @@ def evaluate_pretraining(
         last = batch.get(keys.TACTILE_KEY).float()[:, None].expand_as(tac_true)
         avail = batch.get(keys.TACTILE_AVAILABLE_KEY)  # [B, hands]
         tv = (valid[:, :, None] & avail[:, None, :])  # [B, K, hands]
-        if keys.TACTILE_SAMPLE_KEY in out.keys(include_nested=True):  # absent w/o tac-pred
+        if has_tac:
             # readings live in [0, 1]: the prediction is projected onto that range to be scored
-            tac_pred = out.get(keys.TACTILE_SAMPLE_KEY).float().clamp(0.0, 1.0)  # [B, K, h, 351]
+            samples = [o.get(keys.TACTILE_SAMPLE_KEY).float().clamp(0.0, 1.0) for o in outs]
+            tac_pred = _median(samples)  # [B, K, h, 351]
             add("tactile_error", (tac_pred - tac_true).abs().mean(-1), tv)
+            add("tactile_error_one_sample", (samples[0] - tac_true).abs().mean(-1), tv)
         add("tactile_error_last_reading", (last - tac_true).abs().mean(-1), tv)
     if not sums:
         raise ValueError(f"no validation sample of embodiment {HUMAN_EMBODIMENT!r} was seen")
     return {k: float(sums[k] / counts[k]) for k in sums}
+
+
+def _median(samples: list[torch.Tensor]) -> torch.Tensor:
+    """Element-wise median of N same-shaped samples ``[*S]`` -> ``[*S]``, float32; the lower of
+    the two middle values for an even N, as :func:`torch.median`."""
+    if len(samples) == 1:
+        return samples[0].float()
+    return torch.stack(samples).float().median(dim=0).values  # [N, *S] -> [*S]
