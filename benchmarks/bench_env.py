@@ -115,8 +115,12 @@ def bench_tactile(env, steps: int, seed: int) -> dict:
     td = env.reset()
     actions = _actions(env.ms_env.single_action_space, steps, seed)
     ms = env.ms_env
-    # ManiSkill's own work: stepping, the task's evaluation, resets, rendering (rgb mode only)
-    core = _Group([(ms, "_step_action"), (ms, "get_info"), (ms, "get_obs"), (ms, "reset")])
+    # ManiSkill's own work: stepping, the task's evaluation (through get_info, or the task's
+    # evaluate_unbatched where the env reads its info so), resets, rendering (rgb mode only)
+    core_targets = [(ms, "_step_action"), (ms, "get_info"), (ms, "get_obs"), (ms, "reset")]
+    if hasattr(ms, "evaluate_unbatched"):
+        core_targets.append((ms, "evaluate_unbatched"))
+    core = _Group(core_targets)
     reset = _Group([(ms, "reset")])
     capture = _Group([(ms.tactile, "capture")])  # runs inside _step_action
     projector = _Group([(env.projector, "forward")])

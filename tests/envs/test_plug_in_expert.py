@@ -25,6 +25,9 @@ def test_expert_succeeds_on_a_fixed_seed():
         # it needed touch: the pins jammed at least once before going in
         assert int(expert._state["tries"][0]) >= 1
         assert float(info["pad_force"][..., 1:].norm(dim=-1).sum(-1).max()) > expert.jam_shear
+        # the jam and the insertion push the plug against the socket
+        assert float(info["plug_socket_force"].max()) > 1.0
+        assert float(info["plug_socket_force"][0]) == 0.0  # the first step: no contact yet
     finally:
         env.close()
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ttp_rl.envs.gel_pad import box_patch_weights
+from ttp_rl.envs.gel_pad import box_reach_weights
 
 __all__ = [
     "BoxPatchWeights",
@@ -150,7 +150,7 @@ def pads_load_on_body(
 
 class BoxPatchWeights:
     """Per-taxel contact weights of the pads against boxes, cached while their relative pose
-    holds (:func:`~ttp_rl.envs.gel_pad.box_patch_weights` computes them).
+    holds (:func:`~ttp_rl.envs.gel_pad.box_reach_weights` computes them).
 
     Args:
         taxels: the pads' taxel centres ``[P, H*W, 3]`` in their link frames.
@@ -164,6 +164,7 @@ class BoxPatchWeights:
         self.taxels_h = np.concatenate(
             [taxels.transpose(0, 2, 1), np.ones((p, 1, hw))], 1
         )  # [P, 4, HW] homogeneous taxel centres, component-major
+        self._taxels_r = self.taxels_h / reach  # in units of reach (:func:`box_reach_weights`)
         self.all_pads = list(range(p))
         self.reach, self.tol = reach, tol
         self.forget_shapes()
@@ -171,7 +172,8 @@ class BoxPatchWeights:
 
     def forget_shapes(self) -> None:
         """Drop the shapes seen so far (at a scene reconfiguration)."""
-        self.shapes: dict[int, tuple] = {}  # id(shape) -> (shape, half size, local pose)
+        # id(shape) -> (shape, half size [3, 1] in units of reach, local pose)
+        self.shapes: dict[int, tuple] = {}
 
     def clear(self) -> None:
         """Drop the cached weights (at a reset)."""
@@ -180,7 +182,7 @@ class BoxPatchWeights:
         self.shift: dict[tuple[int, int], list[float]] = {}  # their translations
 
     def shape_info(self, shape) -> tuple[object, np.ndarray | None, object]:
-        """``(shape, half size [3] or None, local pose)`` of a collision shape, cached by id.
+        """``(shape, half size / reach [3, 1] or None, local pose)`` of a shape, cached by id.
 
         SAPIEN hands out a new Python wrapper (and id) for a shape each time it reports a contact
         unless one is alive: the cache keeps it alive, so the ids (and the weight cache keyed by
@@ -189,7 +191,8 @@ class BoxPatchWeights:
         info = self.shapes.get(id(shape))
         if info is None:
             half = getattr(shape, "half_size", None)
-            half = None if half is None else np.asarray(half, np.float64)
+            if half is not None:  # [3, 1] in units of reach
+                half = np.asarray(half, np.float64).reshape(3, 1) / self.reach
             info = self.shapes[id(shape)] = (shape, half, shape.local_pose)
         return info
 
@@ -200,37 +203,44 @@ class BoxPatchWeights:
         less than ``tol`` relative to each other; the others are computed for all pairs at
         once."""
         out: list = [None] * len(pads)
-        todo = []  # (k, key, rel [4, 4], half [3])
-        tol = self.tol
+        todo = []  # (k, key, rel [4, 4], half [3, 1])
+        tol, cache, shifts, shapes = self.tol, self.cache, self.shift, self.shapes
+        box = None  # (id(shape), world -> box pose) of the last box (the pads share a held one)
         for k, (i, (shape, body)) in enumerate(zip(pads, others, strict=True)):
-            shape, half, local = self.shape_info(shape)
+            sid = id(shape)
+            info = shapes.get(sid)
+            shape, half, local = self.shape_info(shape) if info is None else info
             if half is None:
                 continue
-            rel_pose = (body.entity_pose * local).inv() * link_poses[i]  # link -> box
+            if box is None or box[0] != sid:
+                box = (sid, (body.entity_pose * local).inv())
+            rel_pose = box[1] * link_poses[i]  # link -> box
             rel = rel_pose.to_transformation_matrix()  # [4, 4]
-            key, shift = (i, id(shape)), rel_pose.p.tolist()
-            cached = self.cache.get(key)
-            # the pad and the box have not moved relative to each other: the translation (the
-            # matrix's last column, a cheap first test) and the whole matrix within tol
-            if (
-                cached is not None
-                and close(shift, self.shift[key], tol)
-                and np.maximum.reduce(np.abs(cached[0] - rel), None) < tol
-            ):
-                out[k] = (cached[1], float(cached[1].sum()))
-            else:
-                todo.append((k, key, rel, half))
-                self.shift[key] = shift
+            key, shift = (i, sid), rel_pose.p.tolist()
+            cached = cache.get(key)
+            if cached is not None:
+                # the pad and the box have not moved relative to each other: the translation (a
+                # cheap first test) and the whole matrix within tol
+                (x, y, z), (px, py, pz) = shift, shifts[key]
+                if (
+                    abs(x - px) < tol
+                    and abs(y - py) < tol
+                    and abs(z - pz) < tol
+                    and np.maximum.reduce(np.abs(cached[0] - rel), None) < tol
+                ):
+                    out[k] = (cached[1], float(cached[1].sum()))
+                    continue
+            todo.append((k, key, rel, half))
+            shifts[key] = shift
         if todo:
             pads_k = [t[1][0] for t in todo]
-            taxels = self.taxels_h if pads_k == self.all_pads else self.taxels_h.take(pads_k, 0)
-            weights, totals = box_patch_weights(
-                np.array([t[2][:3] for t in todo]),  # [K, 3, 4] link -> box
-                np.array([t[3] for t in todo]),  # [K, 3]
+            taxels = self._taxels_r if pads_k == self.all_pads else self._taxels_r.take(pads_k, 0)
+            weights, totals = box_reach_weights(
+                np.array([t[2][:3] for t in todo], np.float64),  # [K, 3, 4] link -> box
+                np.array([t[3] for t in todo]),  # [K, 3, 1]
                 taxels,
-                self.reach,
             )
             for (k, key, r, _), w, total in zip(todo, weights, totals, strict=True):
-                self.cache[key] = (r, w)
+                cache[key] = (r, w)
                 out[k] = (w, total)
         return out

@@ -30,10 +30,11 @@ holds its last targets), the step is flagged (``info.action_nonfinite``) and
 the episode with ``info.physics_unstable`` (the observation then repeats the last finite one),
 so a collector resets and goes on.
 
-The step calls ManiSkill's ``_step_action`` / ``get_info`` directly rather than ``env.step``: the
-flattened ManiSkill observation is not needed (the unified state is built from the robot), which
-saves its cost. The outputs are built in numpy and wrapped once per entry (torch's per-call cost
-dominates on these small tensors; the per-step state and helpers are in
+The step calls ManiSkill's ``_step_action`` and ``get_info`` (or the task's
+``evaluate_unbatched``, its info without the env batch, where it has one) directly rather than
+``env.step``: the flattened ManiSkill observation is not needed (the unified state is built from
+the robot), which saves its cost. The outputs are built in numpy and wrapped once per entry
+(torch's per-call cost dominates on these small tensors; the per-step state and helpers are in
 :mod:`ttp_rl.envs.env_state`), without per-entry checks (they are made with the specs' shapes),
 and TorchRL's ``step`` / ``step_mdp`` / ``any_done`` are specialised to this env's layout
 (:mod:`ttp_rl.envs.step_mdp`: the same results, TorchRL's own for any other layout).
@@ -42,10 +43,12 @@ and TorchRL's ``step`` / ``step_mdp`` / ``any_done`` are specialised to this env
 from __future__ import annotations
 
 import logging
+import math
+import operator
 
 import numpy as np
 import torch
-from tensordict import NonTensorData, TensorDict, TensorDictBase
+from tensordict import NonTensorData, TensorDictBase
 from torchrl.envs import EnvBase
 
 from ttp_rl import keys
@@ -64,8 +67,15 @@ from ttp_rl.envs.env_state import (
     fault_flags,
     output_specs,
     split_info,
+    unbatched_info,
 )
-from ttp_rl.envs.step_mdp import OwnLayoutStepMDP, own_layout_any_done, own_layout_step
+from ttp_rl.envs.step_mdp import (
+    OwnLayoutStepMDP,
+    new_tensordict,
+    own_layout_any_done,
+    own_layout_get,
+    own_layout_step,
+)
 
 __all__ = ["ManiSkillTactileEnv"]
 
@@ -156,11 +166,8 @@ class ManiSkillTactileEnv(EnvBase):
         self._instruction_data = NonTensorData(
             self.instruction, batch_size=EMPTY, device=self.device
         )
-        self._hand = (
-            keys.HAND_NAMES.index(self.embodiment.tactile_hands[0])
-            if (self.embodiment.tactile_hands)
-            else None
-        )
+        hands = self.embodiment.tactile_hands
+        self._hand = keys.HAND_NAMES.index(hands[0]) if hands else None
         if tactile_projector is None and self.sensor is not None:
             from ttp_rl.spaces.tactile_robot import make_tactile_projector
 
@@ -181,6 +188,8 @@ class ManiSkillTactileEnv(EnvBase):
         self._low = torch.as_tensor(space.low, dtype=torch.float32)
         self._high = torch.as_tensor(space.high, dtype=torch.float32)
         self._low_np, self._high_np = self._low.numpy(), self._high.numpy()  # [A] each
+        self._low_list, self._high_list = self._low_np.tolist(), self._high_np.tolist()
+        self._unbatched_info = unbatched_info(self.ms_env, obs_mode)  # ms_env.evaluate_unbatched
         self._ep = Episode()
         self._seed: int | None = None
         self._rng = np.random.default_rng(int(seed))
@@ -212,8 +221,8 @@ class ManiSkillTactileEnv(EnvBase):
         vector.
         """
         ep = self._ep
-        vec = ep.native_vec()  # float64 [14]
-        finite = all_finite(vec)
+        vec = ep.native_list()  # [14] Python floats
+        finite = all(map(math.isfinite, vec))
         if finite:
             state_np = np.zeros(keys.ACTION_DIM, np.float32)
             state_np[self._unified_index] = vec  # [200], unused dims exactly zero
@@ -224,14 +233,18 @@ class ManiSkillTactileEnv(EnvBase):
         sensor = self.sensor
         tactile = np.zeros((keys.NUM_HANDS, keys.NUM_TAXELS), np.float32)  # [hands, 351]
         if sensor is not None:
-            field_np = sensor.get_obs()["field"].numpy()[0]  # [P, H, W]
-            if all_finite(field_np):
-                field = torch.from_numpy(field_np)  # = get_obs()["field"][0]
+            field_np = sensor.field_np[0]  # [P, H, W], the memory of sensor.field[0]
+            # one reduction for both checks where it decides them: a finite sum has no NaN / inf
+            # terms, and a non-zero one has a non-zero term (else each is checked entry by entry)
+            total = float(np.add.reduce(field_np, axis=None))
+            if math.isfinite(total) or all_finite(field_np):
+                field = torch.from_numpy(field_np)  # = sensor.field[0]
             else:
-                finite = False
+                finite, total = False, math.nan
                 field = ep.last_field
                 field_np = field.numpy()
-            if any_true(field_np, axis=None):
+            loaded = total != 0.0 and math.isfinite(total)
+            if loaded or any_true(field_np, axis=None):
                 proj = self.projector(field)  # [351]
                 if not proj.is_cpu or proj.requires_grad:
                     proj = proj.detach().cpu()
@@ -244,29 +257,30 @@ class ManiSkillTactileEnv(EnvBase):
             imgs = [cam["rgb"][0].permute(2, 0, 1) for cam in data.values()]  # [3, H, W] each
             obs[IMAGE] = torch.stack(imgs)  # [V, 3, H, W]
         ep.last_state = state
-        return TensorDict._new_unsafe(obs, batch_size=EMPTY, device=self.device), finite
+        return new_tensordict(obs, EMPTY, self.device), finite
 
-    def _pack(self, obs, info_out: dict, flags: dict, reward, done, terminated, truncated):
-        """The step's / reset's output TensorDict (``info_out``: :func:`split_info`'s entries).
+    def _pack(self, obs, info_out: dict, reward, done, terminated, truncated):
+        """The step's / reset's output TensorDict (``info_out``: the task's entries and the fault
+        flags).
 
-        Built with ``TensorDict._new_unsafe``: every entry is made here with the specs' shapes
-        and dtypes (see :meth:`_make_specs`), so the per-entry checks are skipped. Each flag is
-        its own new tensor (from a numpy scalar: cheaper than ``torch.tensor``).
+        Built with :func:`new_tensordict` (``TensorDict._new_unsafe``'s result): every entry is
+        made here with the specs' shapes and dtypes (see :meth:`_make_specs`), so the per-entry
+        checks are skipped. Each flag is its own new tensor (from a numpy scalar: cheaper than
+        ``torch.tensor``).
         """
         device = self.device
-        info_out.update(flags)
         source = {
             OBS: obs,
             keys.INSTRUCTION_KEY: self._instruction_data,  # immutable, shared by every step
             keys.EMBODIMENT_KEY: self._embodiment_tensor,
-            keys.ENV_INFO_KEY: TensorDict._new_unsafe(info_out, batch_size=EMPTY, device=device),
+            keys.ENV_INFO_KEY: new_tensordict(info_out, EMPTY, device),
             "done": torch.from_numpy(np.array([done])),  # [1] bool
             "terminated": torch.from_numpy(np.array([terminated])),
             "truncated": torch.from_numpy(np.array([truncated])),
         }
         if reward is not None:
             source["reward"] = torch.from_numpy(np.array([reward], np.float32))  # [1]
-        return TensorDict._new_unsafe(source, batch_size=EMPTY, device=device)
+        return new_tensordict(source, EMPTY, device)
 
     # -- EnvBase -----------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
@@ -283,16 +297,17 @@ class ManiSkillTactileEnv(EnvBase):
         ep.bind(self.ms_env)
         ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_field = False, 0, 0, None
         obs, _ = self._observe(info)
-        flags = fault_flags(False, 0, False, False)
-        return self._pack(obs, split_info(info)[0], flags, None, False, False, False)
+        info_out = fault_flags(False, 0, False, False, into=split_info(info)[0])
+        return self._pack(obs, info_out, None, False, False, False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION_KEY)
+        action = own_layout_get(tensordict, keys.ACTION_KEY)
         if action.dtype is not torch.float32 or not action.is_cpu:
             action = action.to("cpu", torch.float32)
         u, ep = self.ms_env, self._ep
         a = action.numpy()  # [A], shares memory with action
-        nonfinite = not all_finite(a)
+        vals = a.tolist()  # the checks in Python floats: cheaper than numpy's on [A]
+        nonfinite = not all(map(math.isfinite, vals))
         clipped = False
         if nonfinite:
             ep.nonfinite_run += 1
@@ -305,21 +320,27 @@ class ManiSkillTactileEnv(EnvBase):
             u._step_action(None)  # advance time with the previous drive targets
         else:
             ep.nonfinite_run = 0
-            low, high = self._low_np, self._high_np
-            if any_true(a < low) or any_true(a > high):
+            if any(map(operator.lt, vals, self._low_list)) or any(
+                map(operator.gt, vals, self._high_list)
+            ):
                 clipped = True
                 ep.clip_count += 1
-                a = np.minimum(np.maximum(a, low), high)  # a new array
+                a = np.minimum(np.maximum(a, self._low_np), self._high_np)  # a new array
             u._step_action(torch.from_numpy(a[None]))  # [1, A] = action[None]
-        ep.elapsed_np += 1  # u._elapsed_steps += 1, in place
-        info = u.get_info()
-        obs, finite = self._observe(info)
-        info_out, info_finite = split_info(info)
+        elapsed = int(ep.elapsed_np[0]) + 1
+        ep.elapsed_np[0] = elapsed  # u._elapsed_steps += 1, in place
+        if self._unbatched_info:  # the task's info without the env batch
+            info_out, info_finite = u.evaluate_unbatched()
+            info = info_out
+            obs, finite = self._observe(None)
+        else:
+            info = u.get_info()
+            obs, finite = self._observe(info)
+            info_out, info_finite = split_info(info)
         finite = finite and info_finite
         ep.unstable = not finite
-        success = bool(info["success"]) if "success" in info else False  # [1] tensors
+        success = bool(info["success"]) if "success" in info else False  # tensors of one value
         fail = bool(info["fail"]) if "fail" in info else False
-        elapsed = int(ep.elapsed_np[0])
         terminated = (success or fail) and finite
         truncated = (
             not finite
@@ -330,9 +351,9 @@ class ManiSkillTactileEnv(EnvBase):
             logger.warning(
                 "%s: non-finite simulator state at step %d; truncating", self.env_id, elapsed
             )
-        flags = fault_flags(clipped, ep.clip_count, nonfinite, not finite)
+        fault_flags(clipped, ep.clip_count, nonfinite, not finite, into=info_out)
         done = terminated or truncated
-        return self._pack(obs, info_out, flags, float(success), done, terminated, truncated)
+        return self._pack(obs, info_out, float(success), done, terminated, truncated)
 
     def step(self, tensordict: TensorDictBase) -> TensorDictBase:
         """TorchRL's ``EnvBase.step``, its common case done directly (:func:`own_layout_step`)."""

@@ -30,6 +30,7 @@ __all__ = [
     "fault_flags",
     "output_specs",
     "split_info",
+    "unbatched_info",
 ]
 
 #: ManiSkill info entries that are not task metrics (left out of ``"info"``)
@@ -95,13 +96,17 @@ class Episode:
         # ManiSkill's step counter [1] (a CPU tensor), written through numpy: cheaper than torch
         self.elapsed_np = ms_env.elapsed_steps.numpy()
 
-    def native_vec(self) -> np.ndarray:
-        """float64 ``[native_dim]``: arm joints, tcp pose in the robot root frame (position,
+    def native_list(self) -> list[float]:
+        """``native_dim`` Python floats: arm joints, tcp pose in the robot root frame (position,
         axis-angle), gripper opening in [0, 1]."""
         qpos = self.robot_px.qpos  # [9] numpy float32
         rel = self.root_px.entity_pose.inv() * self.tcp_px.entity_pose
         grip = float((qpos[7] + qpos[8]) / (2 * FINGER_MAX))
-        return np.array([*qpos[:7].tolist(), *rel.p.tolist(), *axis_angle(rel.q), grip])  # [14]
+        return [*qpos[:7].tolist(), *rel.p.tolist(), *axis_angle(rel.q), grip]  # [14]
+
+    def native_vec(self) -> np.ndarray:
+        """float64 ``[native_dim]``: :meth:`native_list` as an array."""
+        return np.array(self.native_list())
 
 
 def split_info(info: dict) -> tuple[dict, bool]:
@@ -117,14 +122,31 @@ def split_info(info: dict) -> tuple[dict, bool]:
     return out, not floats or all_finite(np.concatenate(floats, axis=None))
 
 
-def fault_flags(clipped: bool, clip_count: int, nonfinite: bool, unstable: bool) -> dict:
-    """The fault flags of ``info``: new 0-dim tensors (bool, long, bool, bool)."""
-    return {
-        "action_clipped": torch.from_numpy(np.array(clipped)),
-        "action_clip_count": torch.from_numpy(np.array(clip_count, np.int64)),
-        "action_nonfinite": torch.from_numpy(np.array(nonfinite)),
-        "physics_unstable": torch.from_numpy(np.array(unstable)),
-    }
+def unbatched_info(ms_env, obs_mode: str) -> bool:
+    """Whether the env may read the task's info through its ``evaluate_unbatched()``.
+
+    That returns ``(entries, finite)``: the same entries and finiteness as :func:`split_info` of
+    ``get_info()``, built without the env batch. Not where ``get_info`` is overridden (it could
+    add entries) nor with images (ManiSkill's ``get_obs`` takes its info).
+    """
+    from mani_skill.envs.sapien_env import BaseEnv
+
+    if obs_mode != "state" or type(ms_env).get_info is not BaseEnv.get_info:
+        return False
+    return callable(getattr(ms_env, "evaluate_unbatched", None))
+
+
+def fault_flags(
+    clipped: bool, clip_count: int, nonfinite: bool, unstable: bool, into: dict | None = None
+) -> dict:
+    """The fault flags of ``info``: new 0-dim tensors (bool, long, bool, bool), added to ``into``
+    (the step's other ``info`` entries) or to a new dict; returns it."""
+    out = {} if into is None else into
+    out["action_clipped"] = torch.from_numpy(np.array(clipped))
+    out["action_clip_count"] = torch.from_numpy(np.array(clip_count, np.int64))
+    out["action_nonfinite"] = torch.from_numpy(np.array(nonfinite))
+    out["physics_unstable"] = torch.from_numpy(np.array(unstable))
+    return out
 
 
 def output_specs(

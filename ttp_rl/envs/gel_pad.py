@@ -28,7 +28,14 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["pad_grid", "box_patch_weights", "gaussian_kernel1d", "GelPadModel", "PiezoArrayModel"]
+__all__ = [
+    "pad_grid",
+    "box_patch_weights",
+    "box_reach_weights",
+    "gaussian_kernel1d",
+    "GelPadModel",
+    "PiezoArrayModel",
+]
 
 
 def pad_grid(size: tuple[float, float], grid: tuple[int, int]) -> torch.Tensor:
@@ -68,18 +75,27 @@ def box_patch_weights(
     Returns:
         ``(weights [K, HW], totals)``: the weights and their sums (``K`` floats).
     """
-    q = rel @ taxels  # [K, 3, HW] taxels in the box frames; in place from here on: numpy's
-    np.abs(q, out=q)  # per-call cost dominates on these small arrays
-    q -= half[:, :, None]  # [K, 3, HW] per-axis excess over the half size
+    return box_reach_weights(rel, half[:, :, None] / reach, taxels / reach)
+
+
+def box_reach_weights(
+    rel: np.ndarray, half: np.ndarray, taxels: np.ndarray
+) -> tuple[np.ndarray, list[float]]:
+    """:func:`box_patch_weights` with the lengths in units of ``reach``: ``half`` ``[K, 3, 1]``
+    and ``taxels`` ``[K, 4, HW]`` (the homogeneous row included) divided by it, so the weight
+    is ``max(0, 1 - sdf)`` (the per-step form: numpy's per-call cost dominates on these small
+    arrays, so every operation is in place and none is spent on units)."""
+    q = rel @ taxels  # [K, 3, HW] taxels in the box frames (reach units)
+    np.abs(q, out=q)
+    q -= half  # [K, 3, HW] per-axis excess over the half size
     inside = np.maximum.reduce(q, 1)  # [K, HW]
-    np.minimum(inside, 0.0, out=inside)
+    np.minimum(inside, 0.0, out=inside)  # the signed distance inside the box (<= 0)
     np.maximum(q, 0.0, out=q)
     q *= q
-    sdf = np.add.reduce(q, 1)  # [K, HW]
-    np.sqrt(sdf, out=sdf)
-    sdf += inside  # the signed distance
-    weights = np.subtract(reach, sdf, out=sdf)
-    weights *= 1.0 / reach
+    outside = np.add.reduce(q, 1)  # [K, HW]
+    np.sqrt(outside, out=outside)  # the distance outside the box (>= 0)
+    weights = np.subtract(1.0, inside, out=inside)
+    weights -= outside  # 1 - sdf
     np.maximum(weights, 0.0, out=weights)  # [K, HW]
     return weights, np.add.reduce(weights, 1).tolist()
 
@@ -159,17 +175,35 @@ class _FieldModel(nn.Module):
             value = value + noise * (self.noise_std * self.saturation)
         return value.clamp(0.0, self.saturation)  # the sensor's physical range
 
-    def read(self, pressure: np.ndarray, generator: torch.Generator | None = None) -> torch.Tensor:
+    def read(
+        self,
+        pressure: np.ndarray,
+        generator: torch.Generator | None = None,
+        *,
+        nonnegative: bool = False,
+    ) -> torch.Tensor:
+        """:meth:`read_numpy` as a tensor (sharing its memory)."""
+        return torch.from_numpy(self.read_numpy(pressure, generator, nonnegative=nonnegative))
+
+    def read_numpy(
+        self,
+        pressure: np.ndarray,
+        generator: torch.Generator | None = None,
+        *,
+        nonnegative: bool = False,
+    ) -> np.ndarray:
         """:meth:`forward` on the CPU from a numpy pressure map: the sensor's per-step path.
 
         Args:
             pressure: numpy ``[*B, P, H, W]`` (Pa; float32 or float64).
             generator: the noise generator (the same draws as :meth:`forward` with it).
+            nonnegative: the caller guarantees ``pressure >= 0`` (or NaN): without noise the
+                blur (a non-negative kernel) then keeps it so, and the clamp at 0 is skipped.
 
         Returns:
-            float32 ``[*B, P, H, W]``: the same reading as ``forward`` on the float32 tensor (up
-            to float32 rounding: the blur is applied as its two 1-D factors), without torch's
-            per-operation cost on these small arrays.
+            float32 numpy ``[*B, P, H, W]`` (a new array): the same reading as ``forward`` on
+            the float32 tensor (up to float32 rounding: the blur is applied as its two 1-D
+            factors), without torch's per-operation cost on these small arrays.
         """
         if pressure.ndim < 3 or pressure.shape[-2:] != self.grid:
             raise ValueError(
@@ -178,13 +212,15 @@ class _FieldModel(nn.Module):
             )
         cells = np.asarray(pressure, np.float32)
         value = self._kv_np @ cells @ self._ku_t_np  # [*B, P, H, W] = kv X ku^T, a new array
-        out = torch.from_numpy(value)  # shares memory with value
         if self.noise_std > 0:
+            out = torch.from_numpy(value)  # shares memory with value
             noise = torch.randn(out.shape, generator=generator, dtype=out.dtype)
             out += noise * (self.noise_std * self.saturation)
-        np.maximum(value, 0.0, out=value)  # the sensor's physical range (NaN stays NaN)
+            nonnegative = False
+        if not nonnegative:
+            np.maximum(value, 0.0, out=value)  # the sensor's physical range (NaN stays NaN)
         np.minimum(value, self.saturation, out=value)
-        return out
+        return value
 
 
 class GelPadModel(_FieldModel):

@@ -5,7 +5,8 @@ ManiSkill step here; :class:`OwnLayoutStepMDP` builds the same result directly. 
 :func:`own_layout_step` and :func:`own_layout_any_done` do the common case of ``EnvBase.step``
 / ``any_done`` directly. Each falls back to TorchRL's generic code for any layout it does not
 recognise. They rely on tensordict 0.14's ``TensorDict._tensordict`` / ``_new_unsafe`` /
-``_set_str`` (pinned in pyproject).
+``_set_str`` (pinned in pyproject); :func:`new_tensordict` on the four attributes
+``_new_unsafe`` sets, checked at import (else it calls ``_new_unsafe``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,37 @@ from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import Composite
 from torchrl.envs.utils import _StepMDP
 
-__all__ = ["OwnLayoutStepMDP", "own_layout_any_done", "own_layout_step"]
+__all__ = [
+    "OwnLayoutStepMDP",
+    "new_tensordict",
+    "own_layout_any_done",
+    "own_layout_get",
+    "own_layout_step",
+]
+
+
+#: the attributes ``TensorDict._new_unsafe`` gives a TensorDict without a device
+_TD_ATTRS = ("_device", "_tensordict", "_batch_size", "_td_dim_names")
+_DIRECT = set(vars(TensorDict._new_unsafe({}, batch_size=torch.Size([])))) == set(_TD_ATTRS)
+
+
+def new_tensordict(source: dict, batch_size: torch.Size, device: torch.device | None):
+    """``TensorDict._new_unsafe(source, batch_size=batch_size, device=device)`` of a ``source``
+    holding tensors and tensor collections (no plain dicts; ``device`` a ``torch.device`` or
+    None), which becomes the TensorDict's own dict: pass a new one.
+
+    The same TensorDict, built directly: ``_new_unsafe``'s checks (``torch.compile``, kwargs,
+    nested dicts, the device's conversion, MPS availability), made per call, cost ~10x the
+    build itself, on every one of the ~6 TensorDicts of a step.
+    """
+    if not _DIRECT or torch.compiler.is_compiling():
+        return TensorDict._new_unsafe(source, batch_size=batch_size, device=device)
+    td = object.__new__(TensorDict)
+    td._device = device
+    td._tensordict = source
+    td._batch_size = batch_size
+    td._td_dim_names = None
+    return td
 
 
 def own_layout_step(env, tensordict: TensorDictBase) -> TensorDictBase | None:
@@ -42,13 +73,20 @@ def own_layout_step(env, tensordict: TensorDictBase) -> TensorDictBase | None:
     return tensordict
 
 
+def own_layout_get(tensordict: TensorDictBase, key: str) -> torch.Tensor:
+    """``tensordict.get(key)`` of a root tensor entry, read from a ``TensorDict``'s own dict
+    (without ``get``'s key handling) where it is one."""
+    value = tensordict._tensordict.get(key) if type(tensordict) is TensorDict else None
+    return value if type(value) is torch.Tensor else tensordict.get(key)
+
+
 def own_layout_any_done(tensordict: TensorDictBase) -> bool | None:
-    """``EnvBase.any_done`` for a root ``"done"`` ``[1]`` bool CPU flag (read through numpy;
-    writes ``"_reset"`` when done), or ``None`` where TorchRL's own must run."""
+    """``EnvBase.any_done`` for a root ``"done"`` bool CPU flag (read directly; writes
+    ``"_reset"`` when done), or ``None`` where TorchRL's own must run."""
     done = tensordict._get_str("done", None) if type(tensordict) is TensorDict else None
     if type(done) is not torch.Tensor or done.dtype is not torch.bool or not done.is_cpu:
         return None
-    if not np.logical_or.reduce(done.numpy(), axis=None):
+    if not (bool(done) if done.numel() == 1 else np.logical_or.reduce(done.numpy(), axis=None)):
         return False
     tensordict._set_str("_reset", done.clone(), validated=True, inplace=False)
     return True
@@ -112,9 +150,5 @@ class OwnLayoutStepMDP:
             out[k] = src[k]
         for k in self.nested:
             value = src[k]
-            out[k] = TensorDict._new_unsafe(
-                dict(value._tensordict), batch_size=value.batch_size, device=value.device
-            )
-        return TensorDict._new_unsafe(
-            out, batch_size=tensordict.batch_size, device=tensordict.device
-        )
+            out[k] = new_tensordict(dict(value._tensordict), value.batch_size, value.device)
+        return new_tensordict(out, tensordict.batch_size, tensordict.device)

@@ -27,6 +27,7 @@ The pads' geometry (:class:`TactilePadConfig`, :func:`panda_gel_pads`) lives in
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -117,6 +118,10 @@ class ContactTactileSensor(BaseSensor):
         scene: the ManiSkill scene (``ManiSkillScene``, CPU physics, one sub-scene).
         articulation: the ManiSkill articulation that carries the pads (e.g. ``agent.robot``).
 
+    Besides :meth:`get_obs`, the last capture's per-step views (no copies, for the env and
+    the task): ``field`` / ``field_np`` (the field, tensor / its numpy memory), ``force`` /
+    ``force_rows`` (``[1, P, 3]`` / ``[P, 3]``), ``normal_force`` (``P`` Python floats, the
+    float32 values) and ``force_finite``.
     """
 
     def __init__(self, config: ContactTactileSensorConfig, scene, articulation) -> None:
@@ -150,6 +155,7 @@ class ContactTactileSensor(BaseSensor):
         self._box_weights = BoxPatchWeights(self._taxels, config.patch_reach, config.cache_tol)
         self._inv_dt = 1.0 / float(scene.timestep)  # impulse (N s) -> force (N) per sim step
         self._min_force = config.min_impulse * self._inv_dt  # (N) a loaded point's least force
+        self._field_shape = (1, len(pads), *config.grid)  # the pressure map's shape
         self.generator = torch.Generator().manual_seed(config.seed)
         self.setup()
 
@@ -185,9 +191,13 @@ class ContactTactileSensor(BaseSensor):
         """Zero the readings and reseed the noise (``seed`` defaults to the config's)."""
         self.generator.manual_seed(self.config.seed if seed is None else int(seed))
         p = len(self.config.pads)
-        self._field = torch.zeros(1, p, *self.config.grid)
+        self.field_np = np.zeros(self._field_shape, np.float32)  # [1, P, H, W]
+        self._field = torch.from_numpy(self.field_np)  # sharing memory
         self._force = torch.zeros(1, p, 3)
-        self._num_points = torch.zeros(1, p, dtype=torch.long)
+        self.force_rows = self._force[0]  # [P, 3]
+        self.normal_force = [0.0] * p  # the pads' normal forces (N) as Python floats
+        self.force_finite = True  # whether the net forces are finite
+        self._counts, self._num_points = [0] * p, None  # the tensor is made on demand
         self._prev_vel: dict[int, tuple[object, tuple]] = {}  # id(body) -> (body, vel (3 floats))
         self._box_weights.clear()
         self.contacts = []
@@ -200,15 +210,15 @@ class ContactTactileSensor(BaseSensor):
 
     def _pressure(self) -> tuple[np.ndarray, np.ndarray, list[int]]:
         """Contact pressure maps ``[1, P, H, W]`` (Pa, float32), net forces ``[P, 3]`` (pad
-        frame, N) and point counts (``P`` ints) from the current contacts.
+        frame, N, float32; normal > 0 when pressing) and point counts (``P`` ints) from the
+        current contacts.
 
         One pass over the contacts sorts them into those on a pad and the rest; each pad contact's
         loaded points are summed into its force, which is resolved in the frames of the pads it
         touches and spread over their taxels (:class:`BoxPatchWeights`).
         """
-        p, hw = self._taxels.shape[:2]
-        pressure = np.zeros((1, p, *self.config.grid), np.float32)  # the field model's input
-        flat = pressure.reshape(p, hw)  # a view
+        pressure = np.zeros(self._field_shape, np.float32)  # the field model's input
+        p = len(self._axes)
         net = [[0.0, 0.0, 0.0] for _ in range(p)]  # per pad (n, u, v): on the pad
         counts = [0] * p
         contacts = self.scene.px.get_contacts()
@@ -216,50 +226,63 @@ class ContactTactileSensor(BaseSensor):
         self.rest_contacts = rest = []  # those of them not on a pad
         pad_of, inv_dt = self._pad_of, self._inv_dt
         max_sep, min_force = self.config.max_separation, self._min_force
-        poses = None  # the pads' link poses, read at the first loaded contact
-        # (contact, side of the pad, pad, press (N), loaded points)
-        active: list[tuple[object, int, int, float, list]] = []
+        axes, qs = self._axes, None  # qs: the pads' link quaternions, read at the first load
+        # (contact, side of the pad, the other shape, pad, press (N), loaded points)
+        active: list[tuple[object, int, object, int, float, list]] = []
         for contact in contacts:
             s0, s1 = contact.shapes
-            hit, side = pad_of.get(id(s0)), 0
-            if hit is None:
-                hit, side = pad_of.get(id(s1)), 1
+            hit = pad_of.get(id(s0))
+            if hit is not None:
+                side, other, sign = 0, s1, inv_dt
+            else:
+                hit = pad_of.get(id(s1))
                 if hit is None:
                     rest.append(contact)
                     continue
-            sign = -inv_dt if side else inv_dt
+                side, other, sign = 1, s0, -inv_dt
             loaded, force = loaded_points(contact.points, sign, max_sep, min_force)
             if not loaded:
                 continue  # speculative points only: no force
-            if poses is None:
-                poses = self._read_link_poses()
+            if qs is None:
+                self._read_link_poses()
+                qs = self._link_q
             for i in hit:
-                fn, fu, fv = self._to_pad(i, force)
+                fn, fu, fv = world_to_pad(qs[i], axes[i], force)
                 acc = net[i]
                 acc[0], acc[1], acc[2] = acc[0] + fn, acc[1] + fu, acc[2] + fv
                 if fn < 0:  # the object pushes into the pad with -fn > 0
-                    active.append((contact, side, i, -fn, loaded))
+                    active.append((contact, side, other, i, -fn, loaded))
         if active:
+            flat = pressure.reshape(p, -1)  # [P, H*W], a view
             held: dict[int, tuple[object, list[tuple[int, float]]]] = {}
-            others = [(a[0].shapes[1 - a[1]], a[0].bodies[1 - a[1]]) for a in active]
-            weights = self._box_weights([a[2] for a in active], others, self._link_poses)
+            bodies = [a[0].bodies[1 - a[1]] for a in active]
+            weights = self._box_weights(
+                [a[3] for a in active],
+                [(a[2], b) for a, b in zip(active, bodies)],
+                self._link_poses,
+            )
             scale = self.model.cell_area
-            for (_, _, i, press, loaded), (_, body), wt in zip(
-                active, others, weights, strict=True
-            ):
+            for (_, _, _, i, press, loaded), body, wt in zip(active, bodies, weights, strict=True):
                 w, total = (None, 0.0) if wt is None else wt
                 if total == 0.0:  # not a box, or no taxel within reach: the points
                     w = self._point_weights(i, loaded)
                     total = float(w.sum())
                     if total <= 0:
                         continue
-                flat[i] += w * (press / (total * scale))
+                if counts[i]:
+                    flat[i] += w * (press / (total * scale))
+                else:  # the pad's first load: written in place (= 0 + it)
+                    np.multiply(w, press / (total * scale), out=flat[i])
                 counts[i] += len(loaded)
-                held.setdefault(id(body), (body, []))[1].append((i, press))
+                entry = held.get(id(body))
+                if entry is None:
+                    held[id(body)] = (body, [(i, press)])
+                else:
+                    entry[1].append((i, press))
             if held and self.config.shear_from_dynamics:
                 self._reconstruct_shear(rest, held, net, inv_dt)
-        net_out = np.array(net)  # [P, 3]
-        net_out[:, 0] *= -1.0  # normal component > 0 when pressing
+        # normal component > 0 when pressing (negated before the exact float32 rounding)
+        net_out = np.array([(-fn, fu, fv) for fn, fu, fv in net], np.float32)  # [P, 3]
         return pressure, net_out, counts
 
     def _reconstruct_shear(self, rest, held, net: list, inv_dt: float) -> None:
@@ -273,15 +296,19 @@ class ContactTactileSensor(BaseSensor):
         """
         cfg = self.config
         max_sep, dt, prev_vel = cfg.max_separation, cfg.control_dt, self._prev_vel
+        qs, axes = self._link_q, self._axes
         for key, (body, pads) in held.items():
             load = pads_load_on_body(body, key, rest, prev_vel, max_sep, inv_dt, dt, cfg.gravity)
             if load is None:
                 continue  # static / kinematic bodies: their load is not a grasp's
             bx, by, bz = load  # what the pads exert on the body
-            total = sum(press for _, press in pads)
+            total = 0.0
+            for _, press in pads:
+                total += press
             for i, press in pads:
                 s = press / total
-                _, net[i][1], net[i][2] = self._to_pad(i, (-bx * s, -by * s, -bz * s))
+                f = (-bx * s, -by * s, -bz * s)
+                _, net[i][1], net[i][2] = world_to_pad(qs[i], axes[i], f)
 
     def _point_weights(self, i: int, loaded: list) -> np.ndarray:
         """Normal force of each loaded point of one contact on pad ``i``'s nearest taxel
@@ -300,16 +327,35 @@ class ContactTactileSensor(BaseSensor):
         """Read the current contacts into native readings (call once per control step)."""
         pressure, net, counts = self._pressure()
         if self.config.noise_std > 0 or any(counts):
-            self._field = self.model.read(pressure, generator=self.generator)  # [1, P, H, W]
+            # [1, P, H, W]; the pressure map is >= 0: box weights and pad presses are
+            field = self.model.read_numpy(pressure, self.generator, nonnegative=True)
         else:
-            self._field = torch.zeros_like(self._field)  # no load, no noise: exactly zero
-        self._force = torch.from_numpy(net.astype(np.float32)[None])  # [1, P, 3]
-        self._num_points = torch.from_numpy(np.array([counts], np.int64))  # [1, P]
+            field = np.zeros(self._field_shape, np.float32)  # no load, no noise: exactly zero
+        self._field, self.field_np = torch.from_numpy(field), field  # sharing memory
+        self._force = torch.from_numpy(net[None])  # [1, P, 3]
+        self.force_rows = torch.from_numpy(net)  # [P, 3], = force[0]
+        rows = net.tolist()  # the same values as Python floats
+        self.normal_force = [row[0] for row in rows]
+        self.force_finite = math.isfinite(sum(map(sum, rows)))  # NaN / inf propagate
+        self._counts, self._num_points = counts, None  # the tensor is made on demand
 
     def get_obs(self, **kwargs) -> dict[str, torch.Tensor]:
         """The last captured readings: ``field [1, P, H, W]``, ``force [1, P, 3]``,
         ``num_points [1, P]``."""
+        if self._num_points is None:
+            self._num_points = torch.from_numpy(np.array([self._counts], np.int64))  # [1, P]
         return {"field": self._field, "force": self._force, "num_points": self._num_points}
+
+    @property
+    def field(self) -> torch.Tensor:
+        """The last captured field ``[1, P, H, W]`` (``get_obs()["field"]``; its memory is
+        ``field_np``'s)."""
+        return self._field
+
+    @property
+    def force(self) -> torch.Tensor:
+        """The last captured net forces ``[1, P, 3]`` (``get_obs()["force"]``)."""
+        return self._force
 
     def get_params(self) -> dict[str, torch.Tensor]:
         """Static parameters: the pads' grid cell centres ``[H*W, 2]`` and the saturation value."""

@@ -145,8 +145,9 @@ class _GridProjector(_Projector):
         """:meth:`_project` of a float numpy ``[*B, cells]`` (``negated``: of ``-cells``) -> a
         CPU tensor ``[*B, 351]`` of its dtype (a simulator's per-step reading: torch's per-call
         cost dominates on it), through the sparse runs of ``dense``'s covered span."""
-        vals = self._sparse_neg_vals if negated else self._sparse_vals  # [nnz]
-        terms = cells[..., self._sparse_rows] * vals.astype(cells.dtype, copy=False)
+        vals = self._sparse_neg_vals if negated else self._sparse_vals  # [nnz] float32
+        terms = cells[..., self._sparse_rows]  # [*B, nnz], a new array
+        terms *= vals if vals.dtype == terms.dtype else vals.astype(terms.dtype)
         out = np.zeros((*cells.shape[:-1], self.num_taxels), cells.dtype)  # [*B, 351]
-        out[..., slice(*self._span)] = np.add.reduceat(terms, self._sparse_starts, axis=-1)
+        np.add.reduceat(terms, self._sparse_starts, axis=-1, out=out[..., slice(*self._span)])
         return torch.from_numpy(out)

@@ -46,6 +46,16 @@ def _one(value, dtype=np.float32) -> torch.Tensor:
     return torch.from_numpy(np.array((value,), dtype))
 
 
+def _all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()`` without numpy's Python-level wrapper."""
+    return bool(np.logical_and.reduce(np.isfinite(a), axis=None))
+
+
+def _scalar(value, dtype=np.float32) -> torch.Tensor:
+    """0-dim tensor of a Python scalar (:func:`_one` without the env batch)."""
+    return torch.from_numpy(np.array(value, dtype))
+
+
 def _yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
     """``(w, x, y, z)`` quaternions ``[b, 4]`` of rotations by ``yaw [b]`` about +z."""
     half = yaw / 2
@@ -169,6 +179,10 @@ class TactilePlugInEnv(PlugChargerEnv):
             self.scene,
             self.agent.robot,
         )
+        self._plug_body, self._socket_body = (
+            actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidBaseComponent)
+            for actor in (self.charger, self.receptacle)
+        )
         self._pinocchio = self.agent.robot._objs[0].create_pinocchio_model()
         self._tcp_index = [link.name for link in self.agent.robot.get_links()].index(
             self.agent.ee_link_name
@@ -209,9 +223,11 @@ class TactilePlugInEnv(PlugChargerEnv):
             self.agent.robot.set_qpos(qpos)
             self.agent.robot.set_qvel(torch.zeros_like(qpos))
         self._goal_sp = self.goal_pose.sp
+        self._goal_inv, self._goal_p = self._goal_sp.inv(), self._goal_sp.p  # for evaluate()
         # the panda's base is fixed: its inverse pose and the goal in its frame hold all episode
         self._root_inv = self.agent.robot.root._objs[0].entity_pose.inv()
         self._goal_raw = _raw_np(self._root_inv * self._goal_sp)  # [1, 7]
+        self._goal_finite = _all_finite(self._goal_raw)
         self.tactile.reset(seed=None if options is None else options.get("tactile_seed"))
 
     def _solve_grasp_ik(self, tcp_world: Pose) -> torch.Tensor:
@@ -236,35 +252,77 @@ class TactilePlugInEnv(PlugChargerEnv):
     def _after_control_step(self):
         self.tactile.capture()
 
-    def evaluate(self):
-        # CPU physics, one env: sapien's C++ poses and numpy are much cheaper than batched torch
-        # poses; each entry is one new [1]-batched tensor
+    def _metrics(self) -> tuple:
+        """``(dist, angle, depth, plug-socket force, grasped, fail, floats)`` of the current
+        state: Python floats / bools, and ``floats`` float32 ``[11]``: the four float metrics
+        and the plug pose (p, wxyz q in the robot's root frame). CPU physics, one env: sapien's
+        C++ poses and numpy are much cheaper than batched torch poses."""
         plug = self.charger._objs[0].pose
-        goal = self._goal_sp
-        rel = goal.inv() * plug
-        d = plug.p - goal.p  # [3] float32
+        p = plug.p  # [3] float32
+        rel = self._goal_inv * plug
+        d = p - self._goal_p  # [3] float32
         dist = float(np.sqrt(d.dot(d)))  # = np.linalg.norm(d)
         angle = 2.0 * math.acos(min(1.0, abs(float(rel.q[0]))))
         angle = min(angle, 2 * math.pi - angle)
-        force = self.tactile.get_obs()["force"]  # [1, 2, 3] per pad (normal, u, v)
-        info = dict(
+        depth = float(rel.p[0]) + self._peg_size[0] * 2
+        force = self._plug_socket_force()
+        in_root = self._root_inv * plug
+        pose = (*in_root.p.tolist(), *in_root.q.tolist())
+        floats = np.array((dist, angle, depth, force, *pose), np.float32)
+        return (
+            dist,
+            angle,
+            depth,
+            force,
+            all(map((0.5).__lt__, self.tactile.normal_force)),  # both pads press (N)
+            float(p[2]) < self.drop_height,
+            floats,
+        )
+
+    def evaluate(self):
+        # each entry is one new [1]-batched tensor (ManiSkill's env batch of one)
+        dist, angle, depth, force, grasped, fail, floats = self._metrics()
+        return dict(
             # PlugCharger-v1's success test and metrics
             obj_to_goal_dist=_one(dist),
             obj_to_goal_angle=_one(angle),
             success=_one(dist <= 5e-3 and angle <= 0.2, np.bool_),
-            insertion_depth=_one(float(rel.p[0]) + self._peg_size[0] * 2),
-            plug_socket_force=_one(self._plug_socket_force()),
-            pad_force=force,
-            grasped=_one(all(f > 0.5 for f in force.numpy()[0, :, 0].tolist()), np.bool_),
-            fail=_one(float(plug.p[2]) < self.drop_height, np.bool_),
-            plug_pose=torch.from_numpy(_raw_np(self._root_inv * plug)),  # [1, 7] robot root frame
+            insertion_depth=_one(depth),
+            plug_socket_force=_one(force),
+            pad_force=self.tactile.force,  # [1, 2, 3] per pad (normal, u, v)
+            grasped=_one(grasped, np.bool_),
+            fail=_one(fail, np.bool_),
+            plug_pose=torch.from_numpy(floats[None, 4:]),  # [1, 7] robot root frame
             goal_pose=torch.from_numpy(self._goal_raw.copy()),  # [1, 7] robot root frame
         )
-        return info
+
+    def evaluate_unbatched(self) -> tuple[dict[str, torch.Tensor], bool]:
+        """:meth:`evaluate` without ManiSkill's env batch, built directly: the same entries, each
+        ``value[0]`` (:class:`~ttp_rl.envs.env.ManiSkillTactileEnv`'s ``info``), and whether all
+        the float ones are finite."""
+        dist, angle, depth, force, grasped, fail, floats = self._metrics()
+        # a sum of float32 values as Python floats: finite iff they all are
+        finite = (
+            self.tactile.force_finite and self._goal_finite and math.isfinite(sum(floats.tolist()))
+        )
+        info = dict(
+            obj_to_goal_dist=_scalar(dist),
+            obj_to_goal_angle=_scalar(angle),
+            success=_scalar(dist <= 5e-3 and angle <= 0.2, np.bool_),
+            insertion_depth=_scalar(depth),
+            plug_socket_force=_scalar(force),
+            pad_force=self.tactile.force_rows,  # [2, 3] = force[0]
+            grasped=_scalar(grasped, np.bool_),
+            fail=_scalar(fail, np.bool_),
+            plug_pose=torch.from_numpy(floats[4:]),  # [7]
+            goal_pose=torch.from_numpy(self._goal_raw[0].copy()),  # [7]
+        )
+        return info, finite
 
     def _plug_socket_force(self) -> float:
         """Norm of the contact force (N) between plug and socket at the last sim step."""
-        plug, socket = self.charger._objs[0], self.receptacle._objs[0]
+        # a contact's bodies are physx components, not the actors' entities
+        plug, socket = self._plug_body, self._socket_body
         x = y = z = 0.0
         for contact in self.tactile.rest_contacts:  # those not on the gel pads
             b0, b1 = contact.bodies
