@@ -39,7 +39,7 @@ hand:
   mano_dir: null       # folder with MANO_RIGHT.pkl / MANO_LEFT.pkl; null: the stand-in hand
 
 train:
-  steps: 800          # with compile: about 7 min of training here (the default run fits 10 min)
+  steps: 600          # 6-7 min of training here (the default run fits 10 min; 800 steps: 11.5 min)
   batch_size: 16
   # The paper's 1e-4 is for fine-tuning a pre-initialised 2B VLM for 150k steps; the tiny model,
   # trained from scratch in a few hundred CPU steps, learns far too slowly with it (measured at
