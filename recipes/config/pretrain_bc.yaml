@@ -49,11 +49,11 @@ train:
   warmup_ratio: 0.05
   grad_clip: 1.0
   bf16: true           # bf16 autocast (AMX on this CPU; ignored where bf16 is unsupported)
-  compile: true        # torch.compile the model's training forward (~1.4x here; ~45 s to compile)
+  compile: true        # torch.compile the model's training forward (~1.3x here; ~75 s to compile cold)
   lambda_act: 1.0
   lambda_tac: 1.0
   log_every: 10
-  eval_every: 0        # 0: validate at step 0 and at the end only (each ~45 s with eval.num_samples=5)
+  eval_every: 0        # 0: validate at step 0 and at the end only (each ~20 s with eval.num_samples=5)
   checkpoint_every: 100
   find_unused_parameters: true  # DDP: MPG's anchor projections get no gradient (stop-grad on g),
                                # nor does the last query block's MLP (the answer reads only its K/V)

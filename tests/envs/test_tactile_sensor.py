@@ -97,6 +97,8 @@ def test_pad_frame_rotation_matches_the_link_matrices(env):
     the pad axes rotated by the links' transformation matrices."""
     import numpy as np
 
+    from ttp_rl.envs.contact_forces import world_to_pad
+
     env.set_seed(0)
     _hold(env, env.reset(), 0.0, 3)
     sensor = env.base_env.ms_env.tactile
@@ -105,4 +107,5 @@ def test_pad_frame_rotation_matches_the_link_matrices(env):
     for i, pose in enumerate(sensor._link_poses):
         rot = pose.to_transformation_matrix()[:3, :3]
         want = sensor._frames[i] @ rot.T @ np.asarray(f)  # [3] (n, u, v)
-        np.testing.assert_allclose(sensor._to_pad(i, f), want, rtol=1e-6, atol=1e-6)
+        got = world_to_pad(sensor._link_q[i], sensor._axes[i], f)
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)

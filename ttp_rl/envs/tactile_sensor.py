@@ -204,10 +204,6 @@ class ContactTactileSensor(BaseSensor):
         self.rest_contacts = []
 
     # -- reading -------------------------------------------------------------------------------
-    def _to_pad(self, i: int, f: tuple[float, float, float]) -> tuple[float, float, float]:
-        """A world vector ``f`` in pad ``i``'s frame ``(n, u, v)`` (:func:`world_to_pad`)."""
-        return world_to_pad(self._link_q[i], self._axes[i], f)
-
     def _pressure(self) -> tuple[np.ndarray, np.ndarray, list[int]]:
         """Contact pressure maps ``[1, P, H, W]`` (Pa, float32), net forces ``[P, 3]`` (pad
         frame, N, float32; normal > 0 when pressing) and point counts (``P`` ints) from the

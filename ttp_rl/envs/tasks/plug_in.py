@@ -22,6 +22,7 @@ from mani_skill.envs.utils import randomization  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
 from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
+from ttp_rl.envs.env_state import all_finite  # noqa: E402
 from ttp_rl.envs.pads import panda_gel_pads  # noqa: E402
 from ttp_rl.envs.tactile_sensor import (  # noqa: E402
     ContactTactileSensor,
@@ -40,19 +41,9 @@ def _raw_np(pose) -> np.ndarray:
     return np.concatenate((pose.p, pose.q))[None].astype(np.float32, copy=False)
 
 
-def _one(value, dtype=np.float32) -> torch.Tensor:
-    """``[1]`` tensor of a Python scalar (ManiSkill's env batch of one; via numpy: cheaper than
-    ``torch.tensor``, the same value)."""
-    return torch.from_numpy(np.array((value,), dtype))
-
-
-def _all_finite(a: np.ndarray) -> bool:
-    """``np.isfinite(a).all()`` without numpy's Python-level wrapper."""
-    return bool(np.logical_and.reduce(np.isfinite(a), axis=None))
-
-
 def _scalar(value, dtype=np.float32) -> torch.Tensor:
-    """0-dim tensor of a Python scalar (:func:`_one` without the env batch)."""
+    """0-dim tensor of a Python scalar (via numpy: cheaper than ``torch.tensor``, the same
+    value)."""
     return torch.from_numpy(np.array(value, dtype))
 
 
@@ -227,7 +218,7 @@ class TactilePlugInEnv(PlugChargerEnv):
         # the panda's base is fixed: its inverse pose and the goal in its frame hold all episode
         self._root_inv = self.agent.robot.root._objs[0].entity_pose.inv()
         self._goal_raw = _raw_np(self._root_inv * self._goal_sp)  # [1, 7]
-        self._goal_finite = _all_finite(self._goal_raw)
+        self._goal_finite = all_finite(self._goal_raw)
         self.tactile.reset(seed=None if options is None else options.get("tactile_seed"))
 
     def _solve_grasp_ik(self, tcp_world: Pose) -> torch.Tensor:
@@ -280,26 +271,18 @@ class TactilePlugInEnv(PlugChargerEnv):
         )
 
     def evaluate(self):
-        # each entry is one new [1]-batched tensor (ManiSkill's env batch of one)
-        dist, angle, depth, force, grasped, fail, floats = self._metrics()
-        return dict(
-            # PlugCharger-v1's success test and metrics
-            obj_to_goal_dist=_one(dist),
-            obj_to_goal_angle=_one(angle),
-            success=_one(dist <= 5e-3 and angle <= 0.2, np.bool_),
-            insertion_depth=_one(depth),
-            plug_socket_force=_one(force),
-            pad_force=self.tactile.force,  # [1, 2, 3] per pad (normal, u, v)
-            grasped=_one(grasped, np.bool_),
-            fail=_one(fail, np.bool_),
-            plug_pose=torch.from_numpy(floats[None, 4:]),  # [1, 7] robot root frame
-            goal_pose=torch.from_numpy(self._goal_raw.copy()),  # [1, 7] robot root frame
-        )
+        # ManiSkill's env batch of one on each entry of the unbatched info (views)
+        info, _ = self.evaluate_unbatched()
+        return {name: value.unsqueeze(0) for name, value in info.items()}
 
     def evaluate_unbatched(self) -> tuple[dict[str, torch.Tensor], bool]:
-        """:meth:`evaluate` without ManiSkill's env batch, built directly: the same entries, each
-        ``value[0]`` (:class:`~ttp_rl.envs.env.ManiSkillTactileEnv`'s ``info``), and whether all
-        the float ones are finite."""
+        """The task's info without ManiSkill's env batch (:class:`~ttp_rl.envs.env.ManiSkillTactileEnv`'s
+        ``info``; :meth:`evaluate` adds the batch), and whether all its float entries are finite.
+
+        ``success``, ``fail``, ``obj_to_goal_dist``, ``obj_to_goal_angle``, ``insertion_depth``,
+        ``plug_socket_force`` and ``grasped`` are 0-dim; ``pad_force`` ``[2, 3]``, ``plug_pose`` /
+        ``goal_pose`` ``[7]``.
+        """
         dist, angle, depth, force, grasped, fail, floats = self._metrics()
         # a sum of float32 values as Python floats: finite iff they all are
         finite = (
@@ -335,9 +318,7 @@ class TactilePlugInEnv(PlugChargerEnv):
             for pt in contact.points:
                 ix, iy, iz = pt.impulse.tolist()
                 x, y, z = x + ix * sign, y + iy * sign, z + iz * sign
-        if x == y == z == 0.0:
-            return 0.0  # no plug-socket contact
-        return float(np.linalg.norm((x, y, z))) / self.scene.timestep
+        return math.hypot(x, y, z) / self.scene.timestep
 
     def _get_obs_extra(self, info: dict):
         obs = super()._get_obs_extra(info)
