@@ -92,6 +92,31 @@ def test_policy_outputs_tactile_in_data_units(micro_factory, residual):
     torch.testing.assert_close(tac, centre.expand_as(tac), rtol=0, atol=1e-5)
 
 
+def test_tactile_head_clamps_at_one_over_n(micro_factory):
+    """The tactile head divides by ``max(1 - tau, 1/N)``: an N-step sample lands exactly on the
+    head's last clean-chunk read-out, and training times past ``1 - 1/N`` weigh no more."""
+    cfg = micro_factory(num_denoise_steps=4)
+    torch.manual_seed(0)
+    policy = make_ttp_policy(cfg, tokenize=False)
+    model = policy.model
+    assert model.experts.tactile_min_remaining == 0.25
+    torch.nn.init.normal_(model.experts.tactile_out.weight, std=0.1)  # a non-trivial x1_hat
+    seen = []
+    hook = model.experts.tactile_out.register_forward_hook(lambda m, i, o: seen.append(o))
+    obs = _obs(policy, make_fake_batch(cfg, 2, targets=False))
+    with torch.no_grad():
+        _, tac = policy.sampler.sample(obs)
+        assert len(seen) == 4
+        x1_hat = seen[-1].view(2, cfg.chunk, 2, 351)
+        torch.testing.assert_close(tac, tactile_from_flow(x1_hat, obs.tactile_history[:, -1]))
+        seen.clear()
+        x_act, x_tac = torch.randn(2, cfg.chunk, 200), torch.randn(2, cfg.chunk, 2, 351)
+        _, v_tac, _ = model(obs, x_act, torch.full((2,), 0.5), x_tac, torch.full((2,), 0.999))
+        x1_hat = seen[-1].view(2, cfg.chunk, 2, 351)
+        torch.testing.assert_close(v_tac, (x1_hat - x_tac) * 4)
+    hook.remove()
+
+
 def test_in_place_kv_buffers_match_concatenation(micro_factory):
     cfg = micro_factory()
     torch.manual_seed(0)

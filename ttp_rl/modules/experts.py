@@ -32,13 +32,19 @@ class TTPExperts(nn.Module):
         chunk: ``K``. action_dim, num_hands, num_taxels: output sizes.
         tactile_expert: build the tactile expert.
         mpg: build the gate; mpg_dim, mpg_projections, mpg_lambda, mpg_tau: its parameters.
+        tactile_min_remaining: the smallest ``1 - tau`` the tactile head divides by; ``1 / N``
+            for a sampler of ``N`` Euler steps (see :meth:`decode`).
     """
 
     def __init__(self, *, width: int, depth: int, heads: int, kv_heads: int, head_dim: int,
                  mlp_hidden: int, chunk: int, action_dim: int, num_hands: int, num_taxels: int,
                  tactile_expert: bool, mpg: bool, mpg_dim: int, mpg_projections: int,
-                 mpg_lambda: float, mpg_tau: float) -> None:
+                 mpg_lambda: float, mpg_tau: float, tactile_min_remaining: float = 0.1) -> None:
         super().__init__()
+        if not 0.0 < tactile_min_remaining <= 1.0:
+            raise ValueError("TTPExperts: tactile_min_remaining must be in (0, 1], got "
+                             f"{tactile_min_remaining!r}")
+        self.tactile_min_remaining = float(tactile_min_remaining)
         self.num_experts = 2 if tactile_expert else 1
         self.chunk = chunk
         self.tactile_expert = tactile_expert
@@ -140,13 +146,19 @@ class TTPExperts(nn.Module):
         - Action: ``v = W h + a(tau) x_tau``, a linear read-out plus a skip from ``x_tau`` scaled
           per sample by a learned scalar function of the flow time (``a = Linear(time_embedding
           (tau))``, zero at initialisation; ``times`` from :meth:`time_embeddings`).
-        - Touch: ``v = (x1_hat - x_tau) / max(1 - tau, 0.05)`` with ``x1_hat = W h`` the predicted
+        - Touch: ``v = (x1_hat - x_tau) / max(1 - tau, 1 / N)`` with ``x1_hat = W h`` the predicted
           clean chunk (zero-initialised: for residual touch, "no change"). Tactile readings are
           nearly binary and mostly persist; a learned skip leaves some of the noise on every
           taxel (measured: MAE 0.046 on the taxels that do not change, which alone is more than
           the whole error of repeating the last reading), while this form removes it exactly:
-          the last Euler step from ``t = 1 - 1/N`` lands on ``x1_hat``. The clamp keeps the loss
-          bounded as ``tau -> 1`` (training draws up to 0.999; the sampler stops at ``1 - 1/N``).
+          the sampler's last Euler step, from ``t = 1 - 1/N``, lands on ``x1_hat``. The clamp at
+          ``1 / N`` (``tactile_min_remaining``; 0.1 for N = 10) changes nothing the sampler
+          computes, but bounds the loss weight ``1 / max(1 - tau, 1/N)^2`` that the velocity
+          MSE puts on the ``x1_hat`` error: with a clamp of 0.05, more than half of the tactile
+          loss's weight fell on the 3% of drawn times above ``1 - 1/N``, which the sampler
+          never visits (measured on the main job, 600 steps: touch error 0.0667 with 0.05,
+          0.0637 with 0.1). Sampling with more than ``N`` steps leaves part of the noise of the
+          steps past ``1 - 1/N``.
 
         Returns ``(v_act [B, K, 200], v_tac [B, K, hands, 351] | None, gate [B] | None)``.
         """
@@ -167,13 +179,9 @@ class TTPExperts(nn.Module):
             if x_tac is None or tau_tac is None:
                 raise ValueError("the tactile head needs the noisy tactile chunk and its flow time")
             x1_hat = self.tactile_out(h[1]).view(b, k, self.num_hands, self.num_taxels)
-            remaining = (1.0 - tau_tac).clamp_min(_MIN_REMAINING).to(h.dtype)[:, None, None, None]
-            v_tac = (x1_hat - x_tac) / remaining  # [B, K, hands, 351]
+            remaining = (1.0 - tau_tac).clamp_min(self.tactile_min_remaining).to(h.dtype)  # [B]
+            v_tac = (x1_hat - x_tac) / remaining[:, None, None, None]  # [B, K, hands, 351]
         return v_act, v_tac, gate
-
-
-#: the smallest ``1 - tau`` the tactile head divides by (see :meth:`TTPExperts.decode`)
-_MIN_REMAINING = 0.05
 
 
 def _zero_linear(fan_in: int, fan_out: int) -> nn.Linear:

@@ -93,7 +93,8 @@ def build_model(config: TTPConfig) -> TTPModel:
         width=c.expert_size, depth=depth, heads=heads, kv_heads=kv_heads, head_dim=head_dim,
         mlp_hidden=c.expert_mlp_size, chunk=c.chunk, action_dim=ACTION_DIM, num_hands=NUM_HANDS,
         num_taxels=NUM_TAXELS, tactile_expert=c.tactile_expert, mpg=c.mpg, mpg_dim=c.mpg_size,
-        mpg_projections=c.mpg_projections, mpg_lambda=c.mpg_lambda, mpg_tau=c.mpg_tau)
+        mpg_projections=c.mpg_projections, mpg_lambda=c.mpg_lambda, mpg_tau=c.mpg_tau,
+        tactile_min_remaining=1.0 / c.num_denoise_steps)
     return TTPModel(understanding=understanding, experts=experts, action_dim=ACTION_DIM,
                     history=c.history, num_hands=NUM_HANDS, num_taxels=NUM_TAXELS,
                     tactile_residual=c.tactile_residual)
