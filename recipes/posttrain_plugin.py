@@ -51,9 +51,11 @@ def _cache_root(cache_dir: str | None) -> Path:
 
 
 def env_kwargs(*, clearance: float, camera_size: int, max_episode_steps: int, history: int,
-               stride: int, rgb: bool) -> dict:
+               stride: int, rgb: bool, start_offset_yz: float = 0.0,
+               start_yaw: float = 0.0) -> dict:
     """Keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env` for the task."""
-    task = {"clearance": float(clearance)}
+    task = {"clearance": float(clearance), "start_offset_yz": float(start_offset_yz),
+            "start_yaw": float(start_yaw)}
     if rgb:
         task["sensor_configs"] = {"width": int(camera_size), "height": int(camera_size)}
     return {"obs_mode": "rgb" if rgb else "state", "history_length": history,
@@ -79,10 +81,13 @@ def _episode_frames(ep) -> dict:
 
 
 def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, camera_size: int,
-                 max_episode_steps: int, cache_dir: str | None = None) -> tuple[Path, bool]:
+                 max_episode_steps: int, start_offset_yz: float = 0.0, start_yaw: float = 0.0,
+                 expert_noise: float = 0.25e-3,
+                 cache_dir: str | None = None) -> tuple[Path, bool]:
     """The expert's demos as a LeRobot dataset, collected on first use; ``(root, reused)``.
 
-    The folder is keyed by task, seed, episode count, clearance, camera size and episode limit;
+    The folder is keyed by task, seed, episode count, clearance, start offsets, the expert's
+    estimate noise, camera size and episode limit;
     it is written to a temporary sibling and renamed into place, so a killed run leaves no
     half-written cache.
     """
@@ -94,14 +99,17 @@ def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, cam
     from ttp_rl.envs.demos import collect_episodes
     from ttp_rl.envs.experts.plug_in import PlugInExpert
 
-    name = f"{env_id}-seed{seed}-n{episodes}-c{clearance:g}-img{camera_size}-T{max_episode_steps}"
+    name = (f"{env_id}-seed{seed}-n{episodes}-c{clearance:g}-s{start_offset_yz:g}-y{start_yaw:g}"
+            f"-e{expert_noise:g}-img{camera_size}-T{max_episode_steps}")
     root = _cache_root(cache_dir) / name
     if (root / lf.INFO_PATH).exists():
         return root, True
     kwargs = env_kwargs(clearance=clearance, camera_size=camera_size, history=0, stride=1,
-                        max_episode_steps=max_episode_steps, rgb=True)
+                        max_episode_steps=max_episode_steps, rgb=True,
+                        start_offset_yz=start_offset_yz, start_yaw=start_yaw)
     t0 = time.perf_counter()
-    eps = collect_episodes(lambda: PlugInExpert(seed=seed), env_id=env_id, episodes=episodes,
+    eps = collect_episodes(lambda: PlugInExpert(seed=seed, estimate_noise=expert_noise),
+                           env_id=env_id, episodes=episodes,
                            seed=seed, env_kwargs=kwargs)
     if not eps:
         raise RuntimeError(f"{env_id}: the expert succeeded in no episode (seed {seed!r}, "
@@ -120,19 +128,23 @@ def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, cam
     return root, False
 
 
-def expert_rates(*, splits: dict, episodes: int, seed: int, kwargs: dict, cache_dir: str | None):
+def expert_rates(*, splits: dict, episodes: int, seed: int, kwargs: dict, cache_dir: str | None,
+                 expert_noise: float = 0.25e-3):
     """The scripted expert's ID / OOD report on the evaluation episodes (cached as JSON)."""
     from ttp_rl.envs.evaluate import evaluate_policy
     from ttp_rl.envs.experts.plug_in import PlugInExpert
 
     t = kwargs["env_kwargs"]
     name = (f"expert-{'-'.join(splits.values())}-seed{seed}-n{episodes}-c{t['clearance']:g}"
+            f"-s{t['start_offset_yz']:g}-y{t['start_yaw']:g}-e{expert_noise:g}"
             f"-T{kwargs['max_episode_steps']}.json")
     path = _cache_root(cache_dir) / name
     if path.exists():
         return json.loads(path.read_text())
-    state_kwargs = {**kwargs, "obs_mode": "state", "env_kwargs": {"clearance": t["clearance"]}}
-    report = evaluate_policy(lambda: PlugInExpert(seed=seed), splits=splits, episodes=episodes,
+    task = {k: t[k] for k in ("clearance", "start_offset_yz", "start_yaw")}
+    state_kwargs = {**kwargs, "obs_mode": "state", "env_kwargs": task}
+    report = evaluate_policy(lambda: PlugInExpert(seed=seed, estimate_noise=expert_noise),
+                             splits=splits, episodes=episodes,
                              seed=seed, env_kwargs=state_kwargs)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
@@ -306,6 +318,8 @@ def run(cfg: DictConfig) -> dict:
                                 seed=cfg.demos.seed, clearance=task.clearance,
                                 camera_size=task.camera_size,
                                 max_episode_steps=task.max_episode_steps,
+                                start_offset_yz=task.start_offset_yz, start_yaw=task.start_yaw,
+                                expert_noise=cfg.demos.expert_noise,
                                 cache_dir=cfg.demos.cache_dir)
     demo_s = time.perf_counter() - t_demo
 
@@ -365,7 +379,8 @@ def run(cfg: DictConfig) -> dict:
     n = int(e.episodes_per_split)
     kwargs = env_kwargs(clearance=task.clearance, camera_size=task.camera_size,
                         max_episode_steps=task.max_episode_steps, history=d.history,
-                        stride=d.stride, rgb=True)
+                        stride=d.stride, rgb=True, start_offset_yz=task.start_offset_yz,
+                        start_yaw=task.start_yaw)
     t_eval = time.perf_counter()
     on_batch = None
     if cfg.log.rerun:
@@ -388,7 +403,8 @@ def run(cfg: DictConfig) -> dict:
         out_path=run_dir / "eval_policy.json", on_batch=on_batch)
     eval_s = time.perf_counter() - t_eval
     expert = (expert_rates(splits=splits, episodes=n, seed=e.seed, kwargs=kwargs,
-                           cache_dir=cfg.demos.cache_dir) if e.expert else None)
+                           cache_dir=cfg.demos.cache_dir, expert_noise=cfg.demos.expert_noise)
+              if e.expert else None)
     metrics = {
         "id_success": _rate(report, "id"), "ood_success": _rate(report, "ood"),
         "expert_id_success": _rate(expert, "id") if expert else None,
@@ -397,6 +413,8 @@ def run(cfg: DictConfig) -> dict:
         "id_interval": report["splits"]["id"]["success_rate"],
         "ood_interval": report["splits"]["ood"]["success_rate"],
         "init": init, "tactile": bool(cfg.tactile), "clearance": float(task.clearance),
+        "start_offset_yz": float(task.start_offset_yz), "start_yaw": float(task.start_yaw),
+        "expert_noise": float(cfg.demos.expert_noise),
         "demos": {"path": str(root), "reused": reused, "episodes": len(ds.episodes), "samples": len(ds),
                   "collect_s": demo_s},
         "train": {"steps": result.steps, "wall_s": result.wall_s,

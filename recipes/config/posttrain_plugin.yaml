@@ -21,12 +21,18 @@ task:
   env_id: TactilePlugIn-v1
   ood_env_id: TactilePlugInOOD-v1  # the socket rendered black
   clearance: 5.0e-4    # the task's default (PlugCharger's 0.5 mm); tight, paper-like: 2.0e-4
+  # the plug starts on the socket's axis, 3-6 cm in front of it (the task's default); the harder
+  # variant 0.01 / 0.1 (+-1 cm, +-0.1 rad) is not observable to the millimetre from the state or a
+  # 64 px camera (ttp_rl/envs/tasks/plug_in.py)
+  start_offset_yz: 0.0
+  start_yaw: 0.0
   camera_size: 64      # base camera resolution = the model's image_size (cheap rendering)
   max_episode_steps: 120  # the expert needs ~75 (150 is the task's registered limit)
 
 demos:
   episodes: 24
   seed: 0
+  expert_noise: 2.5e-4 # the expert's socket-estimate error per lateral axis (m; PlugInExpert)
   cache_dir: null      # null: $TTP_RL_CACHE/plugin_demos or ~/.cache/ttp_rl/plugin_demos
 
 model:                 # used as is for init=none; with a checkpoint its architecture must match
@@ -47,9 +53,11 @@ data:
   delta_actions: true  # eef position / rotation chunks relative to the current state (openpi)
 
 train:
-  steps: 300
+  steps: 600
   batch_size: 16
-  lr: 1.0e-4
+  # the paper's 1e-4 fine-tunes a 2B model; the tiny one, in 600 CPU steps, needs 1e-3 (as in
+  # pretrain_bc.yaml): measured action loss 0.41 after 300 steps at 1e-4, 0.07 after 600 at 1e-3
+  lr: 1.0e-3
   weight_decay: 1.0e-5
   warmup_ratio: 0.05
   grad_clip: 1.0

@@ -1,12 +1,15 @@
 """A scripted TactilePlugIn-v1 expert that inserts by touch (search and correct on contact).
 
 The expert sees the socket through a noisy estimate (a camera's error, ``estimate_noise`` metres
-per lateral axis, drawn once per episode), larger than the slot clearance, so a blind push
-usually jams the pins on the socket face. It servoes the plug (privileged plug pose, as the
-task's state observation gives) to a pre-insertion pose, then pushes along the socket axis; when
-the gel pads feel the jam (the tangential load on the pads rises by ``jam_shear`` N over its
-value at the start of the push while the plug does not advance), it backs off and retries at the
-next offset of a Vogel spiral around its estimate; once the pins are in, it pushes home.
+per lateral axis, drawn once per episode). By default it is 0.25 mm, half the task's default
+clearance: some first pushes jam the pins on the socket face, while the demos' lateral moves stay
+small enough for a learned policy to reproduce. (With 1 mm and a shorter post-training, the
+post-trained policy drifted 1-6 mm sideways, moves no observation explains, and jammed in every
+episode.) It servoes the plug (privileged plug pose, as the task's state observation gives) to a
+pre-insertion pose, then pushes along the socket axis; when the gel pads feel the jam (the
+tangential load on the pads rises by ``jam_shear`` N over its value at the start of the push
+while the plug does not advance), it backs off and retries at the next offset of a Vogel spiral
+around its estimate; once the pins are in, it pushes home.
 
 It is a TensorDict module for ``ManiSkillTactileEnv`` wrapped by ``UnifiedActionTransform``
 (``control_mode="pd_ee_pose"``): it reads the unified state, the pads' forces and the plug /
@@ -58,7 +61,7 @@ class PlugInExpert(TensorDictModuleBase):
     def __init__(
         self,
         *,
-        estimate_noise: float = 1.0e-3,
+        estimate_noise: float = 0.25e-3,
         pre_insert: float = 0.02,
         push_speed: float = 3.0e-3,
         jam_shear: float = 2.0,

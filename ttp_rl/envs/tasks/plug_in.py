@@ -65,7 +65,14 @@ class TactilePlugInEnv(PlugChargerEnv):
     **Randomizations:**
     - the socket's position on the XY plane (x in [0.01, 0.1] m, y in [-0.1, 0.1] m) and its yaw
       (pi +- pi/8), by PlugCharger-v1's own randomisation;
-    - the plug's start position in front of the socket (``start_offset_*``) and yaw;
+    - the plug's start distance in front of the socket mouth (``start_offset_x``: 3-6 cm), so
+      the policy must push until it feels the pins enter and the plug seat. By default the plug
+      starts on the socket's axis (``start_offset_yz = start_yaw = 0``), as after a coarse
+      visual approach: a lateral offset of the start is seen by neither the state (the socket's
+      world pose is random) nor, to the millimetre, a 64 px base camera, so a policy that learns
+      from demos cannot remove it (measured: 0/10 post-trained successes with the former
+      defaults, +-1 cm and +-0.1 rad). ``start_offset_yz=0.01, start_yaw=0.1`` is that harder
+      variant;
     - the robot's joint noise comes with the grasp: the arm is solved by IK for the start pose.
 
     **Success Conditions:**
@@ -81,8 +88,8 @@ class TactilePlugInEnv(PlugChargerEnv):
         tactile_noise: read-out noise of the gel pads (fraction of saturation).
         tactile_grid: ``(H, W)`` taxels per pad.
         start_offset_x: range of the plug's start distance in front of the socket mouth (m).
-        start_offset_yz: half-range of the plug's lateral / vertical start offset (m).
-        start_yaw: half-range of the plug's start yaw error (rad).
+        start_offset_yz: half-range of the plug's lateral / vertical start offset (m; default 0).
+        start_yaw: half-range of the plug's start yaw error (rad; default 0).
 
     ``info`` carries ``success``, ``fail``, ``obj_to_goal_dist``, ``obj_to_goal_angle``,
     ``insertion_depth`` (m, along the socket axis, > 0 inside), ``plug_socket_force`` (N),
@@ -107,8 +114,8 @@ class TactilePlugInEnv(PlugChargerEnv):
         tactile_noise: float = 0.0,
         tactile_grid: tuple[int, int] = (16, 12),
         start_offset_x: tuple[float, float] = (0.03, 0.06),
-        start_offset_yz: float = 0.01,
-        start_yaw: float = 0.1,
+        start_offset_yz: float = 0.0,
+        start_yaw: float = 0.0,
         **kwargs,
     ) -> None:
         if not clearance > 0:
