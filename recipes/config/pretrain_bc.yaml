@@ -39,7 +39,7 @@ hand:
   mano_dir: null       # folder with MANO_RIGHT.pkl / MANO_LEFT.pkl; null: the stand-in hand
 
 train:
-  steps: 600          # 6-7 min of training here (the default run fits 10 min; 800 steps: 11.5 min)
+  steps: 600          # the default run: 7.7 and 9.2 min on two fresh clones here (800 steps: 11.5)
   batch_size: 16
   # The paper's 1e-4 is for fine-tuning a pre-initialised 2B VLM for 150k steps; the tiny model,
   # trained from scratch in a few hundred CPU steps, learns far too slowly with it (measured at
