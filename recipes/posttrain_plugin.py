@@ -51,8 +51,7 @@ def _cache_root(cache_dir: str | None) -> Path:
 
 
 def env_kwargs(*, clearance: float, camera_size: int, max_episode_steps: int, history: int,
-               stride: int, rgb: bool, start_offset_yz: float = 0.0,
-               start_yaw: float = 0.0) -> dict:
+               stride: int, rgb: bool, start_offset_yz: float, start_yaw: float) -> dict:
     """Keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env` for the task."""
     task = {"clearance": float(clearance), "start_offset_yz": float(start_offset_yz),
             "start_yaw": float(start_yaw)}
@@ -81,9 +80,8 @@ def _episode_frames(ep) -> dict:
 
 
 def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, camera_size: int,
-                 max_episode_steps: int, start_offset_yz: float = 0.0, start_yaw: float = 0.0,
-                 expert_noise: float = 0.25e-3,
-                 cache_dir: str | None = None) -> tuple[Path, bool]:
+                 max_episode_steps: int, start_offset_yz: float, start_yaw: float,
+                 expert_noise: float, cache_dir: str | None = None) -> tuple[Path, bool]:
     """The expert's demos as a LeRobot dataset, collected on first use; ``(root, reused)``.
 
     The folder is keyed by task, seed, episode count, clearance, start offsets, the expert's
@@ -109,8 +107,7 @@ def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, cam
                         start_offset_yz=start_offset_yz, start_yaw=start_yaw)
     t0 = time.perf_counter()
     eps = collect_episodes(lambda: PlugInExpert(seed=seed, estimate_noise=expert_noise),
-                           env_id=env_id, episodes=episodes,
-                           seed=seed, env_kwargs=kwargs)
+                           env_id=env_id, episodes=episodes, seed=seed, env_kwargs=kwargs)
     if not eps:
         raise RuntimeError(f"{env_id}: the expert succeeded in no episode (seed {seed!r}, "
                            f"clearance {clearance!r}); no demos to train on")
@@ -129,7 +126,7 @@ def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, cam
 
 
 def expert_rates(*, splits: dict, episodes: int, seed: int, kwargs: dict, cache_dir: str | None,
-                 expert_noise: float = 0.25e-3):
+                 expert_noise: float):
     """The scripted expert's ID / OOD report on the evaluation episodes (cached as JSON)."""
     from ttp_rl.envs.evaluate import evaluate_policy
     from ttp_rl.envs.experts.plug_in import PlugInExpert
@@ -144,8 +141,7 @@ def expert_rates(*, splits: dict, episodes: int, seed: int, kwargs: dict, cache_
     task = {k: t[k] for k in ("clearance", "start_offset_yz", "start_yaw")}
     state_kwargs = {**kwargs, "obs_mode": "state", "env_kwargs": task}
     report = evaluate_policy(lambda: PlugInExpert(seed=seed, estimate_noise=expert_noise),
-                             splits=splits, episodes=episodes,
-                             seed=seed, env_kwargs=state_kwargs)
+                             splits=splits, episodes=episodes, seed=seed, env_kwargs=state_kwargs)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(report, indent=2))
