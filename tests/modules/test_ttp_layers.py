@@ -1,5 +1,6 @@
 """Encoders and transformer layers: shapes, masking, and the packed schedule's equivalence."""
 
+import pytest
 import torch
 
 from ttp_rl.modules.encoders import (
@@ -15,6 +16,8 @@ from ttp_rl.modules.transformer import (
     ExpertBlock,
     ExpertLinear,
     TransformerBlock,
+    attention,
+    attention_bias,
     packed_attention,
     packed_mask,
 )
@@ -123,3 +126,44 @@ def test_padded_answer_keys_are_not_attended():
     keys = torch.cat([qmask, amask], 1)
     y, y2 = ab(xa, k, v, keys), ab(xa2, k, v, keys)
     torch.testing.assert_close(y[:, :, :4], y2[:, :, :4])
+
+
+@pytest.mark.parametrize("grad", [False, True])  # fused kernel / explicit training path
+def test_attention_bias_equals_bool_mask(grad):
+    """The additive form of a key mask gives the same attention as the bool mask, and masked keys
+    get no weight (their values do not matter)."""
+    torch.manual_seed(0)
+    q, k, v = torch.randn(2, 4, 3, 8), torch.randn(2, 2, 6, 8), torch.randn(2, 2, 6, 8)
+    mask = torch.ones(2, 6, dtype=torch.bool)
+    mask[1, 4:] = False
+    bias = attention_bias(mask, torch.float32)
+    assert bias.shape == (2, 6) and bias[0].eq(0).all() and bias[1, 4:].eq(float("-inf")).all()
+    v2 = v.clone()
+    v2[1, :, 4:] = 1e6
+    with torch.set_grad_enabled(grad):
+        out = attention(q, k, v, mask)
+        torch.testing.assert_close(attention(q, k, v, bias), out)
+        torch.testing.assert_close(attention(q, k, v2, bias), out)
+        full = packed_mask(mask, torch.ones(2, 0, dtype=torch.bool))[:, :3]  # [B, Nq, Nk] rows
+        torch.testing.assert_close(attention(q, k, v, attention_bias(full, torch.float32)), out)
+    with pytest.raises(TypeError, match="must be bool"):
+        attention_bias(bias, torch.float32)
+
+
+def test_expert_block_writes_the_kv_buffer_in_place():
+    """``write_at``: the answer's keys/values are written into the KV buffer's tail, with the same
+    result as concatenating them (the sampler's cached schedule)."""
+    qb, ab = _blocks(2)
+    xq, xa = torch.randn(2, 7, 24), torch.randn(2, 2, 5, 16)
+    qmask = torch.ones(2, 7, dtype=torch.bool)
+    keys = torch.cat([qmask, torch.ones(2, 10, dtype=torch.bool)], 1)
+    with torch.inference_mode():
+        _, (k, v) = qb(xq, qmask)
+        want = ab(xa, k, v, keys)
+        kbuf, vbuf = torch.cat([k, torch.full_like(k[:, :, :1], 7.0).expand(-1, -1, 10, -1)], 2), \
+            torch.cat([v, torch.full_like(v[:, :, :1], 7.0).expand(-1, -1, 10, -1)], 2)
+        got = ab(xa, kbuf, vbuf, attention_bias(keys, torch.float32), write_at=7)
+        _, ka, va = ab.qkv(xa)
+    torch.testing.assert_close(got, want)
+    torch.testing.assert_close(kbuf[:, :, 7:], ka)
+    torch.testing.assert_close(vbuf[:, :, 7:], va)

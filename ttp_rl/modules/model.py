@@ -22,7 +22,7 @@ from torch import nn
 
 from ttp_rl.modules.encoders import StateEncoder, TactileHistoryEncoder
 from ttp_rl.modules.experts import TTPExperts
-from ttp_rl.modules.transformer import packed_attention, packed_mask
+from ttp_rl.modules.transformer import attention_bias, packed_attention, packed_mask
 from ttp_rl.modules.understanding import QueryContext
 
 __all__ = ["Observation", "TTPModel"]
@@ -136,7 +136,7 @@ class TTPModel(nn.Module):
         times = ex.time_embeddings(tau_act, tau_tac, anchor=self.mpg)  # ([B, W_e], ...)
         xa = ex.embed(x_act, x_tac, tactile_available, times)  # [E, B, K, W_e]
         amask = ex.answer_mask(is_pad, xa.shape[1], xa.shape[2], xa.device)  # [B, E K]
-        key_mask = torch.cat([ctx.mask, amask], dim=1)  # [B, N_q + E K]
+        key_bias = attention_bias(torch.cat([ctx.mask, amask], dim=1), xa.dtype)  # [B, N_q + E K]
         write_at = None
         if ctx.reserved:
             if ctx.reserved != amask.shape[1]:
@@ -144,7 +144,7 @@ class TTPModel(nn.Module):
                                  f"has {amask.shape[1]} tokens")
             write_at = ctx.mask.shape[1]
         for block, (k, v) in zip(ex.blocks, ctx.kv, strict=True):
-            xa = block(xa, k, v, key_mask, write_at=write_at)
+            xa = block(xa, k, v, key_bias, write_at=write_at)
         anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, tactile_available, is_pad,
                                 times[2])
         return ex.decode(xa, amask, anchors, directions, x_act=x_act, times=times, x_tac=x_tac,
@@ -169,7 +169,7 @@ class TTPModel(nn.Module):
         times = ex.time_embeddings(tau_act, tau_tac, anchor=self.mpg)  # ([B, W_e], ...)
         xa = ex.embed(x_act, x_tac, obs.tactile_available, times)  # [E, B, K, W_e]
         amask = ex.answer_mask(is_pad, xa.shape[1], xa.shape[2], xa.device)
-        mask = packed_mask(qmask, amask)  # [B, N, N]
+        mask = attention_bias(packed_mask(qmask, amask), xq.dtype)  # [B, N, N]
         for qblock, eblock in zip(self.understanding.blocks, ex.blocks, strict=True):
             xq, xa = packed_attention(qblock, eblock, xq, xa, mask)
         anchors = self._anchors(anchor_act, anchor_tac, x_act, x_tac, obs.tactile_available,

@@ -10,8 +10,9 @@
   sequence. It gives the same chunk within float tolerance, at several times the cost.
 
 ``compiled=True`` runs the query encoder and each denoising step's velocity through
-``torch.compile`` (once per schedule and input shape, on first use): a cached step is a few small
-matmuls, so on a CPU much of its eager time is per-op overhead, which compilation fuses away.
+``torch.compile`` with inductor's C++ wrapper (once per schedule and input shape, on first use): a
+cached step is a few small matmuls, so on a CPU much of its eager time is per-op overhead, which
+compilation fuses away.
 
 MPG anchors at inference (no clean ``x1`` exists): the clean-chunk estimate of the previous step,
 ``x1_hat = x_t + (1 - t) v_t``; at the first step, the noise itself. The random directions of the
@@ -53,7 +54,7 @@ def euler_integrate(velocity_fn: Callable[[State, float, int], State], x0: State
     x = list(x0)
     for i in range(num_steps):
         v = velocity_fn(x, i * dt, i)
-        x = [None if xi is None else xi + dt * vi for xi, vi in zip(x, v, strict=True)]
+        x = [None if xi is None else torch.add(xi, vi, alpha=dt) for xi, vi in zip(x, v, strict=True)]
     return x
 
 
@@ -99,7 +100,9 @@ class FlowSampler(nn.Module):
         if not self.compiled:
             return fn
         if name not in self._compiled:
-            self._compiled[name] = torch.compile(fn, dynamic=False)
+            # C++ wrapper: a cached step is a few dozen small kernels, whose Python launch code
+            # costs as much as they do (measured here, batch 1: a cached sample 77 -> 65 ms)
+            self._compiled[name] = torch.compile(fn, dynamic=False, options={"cpp_wrapper": True})
         return self._compiled[name]
 
     def sample(self, obs: Observation, *, noise_act: torch.Tensor | None = None,
@@ -139,9 +142,9 @@ class FlowSampler(nn.Module):
             else:
                 v_act, v_tac, _ = velocity_fn(obs, x[0], tau, x[1], tau, **kwargs)
             # the next step's MPG anchors: this step's clean estimate x1_hat = x_t + (1 - t) v
-            anchors[0] = x[0] + (1.0 - t) * v_act
+            anchors[0] = torch.add(x[0], v_act, alpha=1.0 - t)
             if v_tac is not None:
-                anchors[1] = x[1] + (1.0 - t) * v_tac
+                anchors[1] = torch.add(x[1], v_tac, alpha=1.0 - t)
             return [v_act, v_tac]
 
         action, tactile = euler_integrate(velocity, [noise_act, noise_tac], num_steps)

@@ -24,22 +24,42 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = [
-    "ExpertLinear", "TransformerBlock", "ExpertBlock", "attention", "packed_attention", "packed_mask",
+    "ExpertLinear", "TransformerBlock", "ExpertBlock", "attention", "attention_bias",
+    "packed_attention", "packed_mask",
 ]
 
 
+def attention_bias(key_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """The additive form of a key mask: ``0`` where ``key_mask`` is True (may attend), ``-inf``
+    where it is False; same shape (``[B, Nk]`` or ``[B, Nq, Nk]``), in ``dtype``.
+
+    A forward that runs several layers over the same keys builds it once and passes it to every
+    :func:`attention` call: the fused CPU kernel takes an additive mask as is, while a bool mask is
+    converted on every call (measured on this project's CPU: a cached denoising step's attention,
+    64 queries over 357 keys, takes 207 us with the bias and 383 us with the bool mask).
+    """
+    if key_mask.dtype != torch.bool:
+        raise TypeError(f"attention_bias: key_mask must be bool, got {key_mask.dtype}")
+    return torch.zeros(key_mask.shape, dtype=dtype, device=key_mask.device).masked_fill(
+        ~key_mask, float("-inf"))
+
+
 def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_mask: torch.Tensor | None):
-    """Attention of ``q [B, H, Nq, D]`` over ``k, v [B, H_kv, Nk, D]``; ``key_mask`` bool ``[B, Nk]``
-    or ``[B, Nq, Nk]`` (True = may attend; every row must keep at least one key). Grouped-query
-    attention when ``H_kv < H``.
+    """Attention of ``q [B, H, Nq, D]`` over ``k, v [B, H_kv, Nk, D]``. ``key_mask``: bool
+    ``[B, Nk]`` or ``[B, Nq, Nk]`` (True = may attend), or its additive float form from
+    :func:`attention_bias` (preferred when several layers share it); every row must keep at least
+    one key. Grouped-query attention when ``H_kv < H``.
 
     ``scaled_dot_product_attention`` everywhere, except for training on a CPU: there the fused
     kernel's backward runs several times slower than two batched matmuls (measured on this
-    project's AMX machines in bf16), so the explicit ``softmax(q k^T / sqrt(D)) v`` is used.
+    project's AMX machines in bf16), so the explicit ``softmax(q k^T / sqrt(D) + bias) v`` is used.
     """
-    mask = None
+    bias = None
     if key_mask is not None:
-        mask = key_mask[:, None, None, :] if key_mask.ndim == 2 else key_mask[:, None]
+        if key_mask.dtype == torch.bool:
+            key_mask = attention_bias(key_mask, q.dtype)
+        bias = key_mask[:, None, None, :] if key_mask.ndim == 2 else key_mask[:, None]
+        bias = bias.to(q.dtype)  # [B, 1, 1 | Nq, Nk]; a no-op unless autocast changed q's dtype
     if q.is_cpu and torch.is_grad_enabled():
         b, h, nq, d = q.shape
         if k.shape[1] != h:
@@ -47,14 +67,11 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_mask: torch
         nk = k.shape[2]
         qs = (q * d**-0.5).reshape(b * h, nq, d)  # scale the small operand, not the scores
         kt = k.transpose(-1, -2).reshape(b * h, d, nk)
-        if mask is None:
-            scores = torch.bmm(qs, kt)  # [B H, Nq, Nk]
-        else:  # additive -inf bias fused into the matmul
-            bias = torch.zeros(mask.shape, dtype=qs.dtype, device=q.device).masked_fill(~mask, float("-inf"))
-            bias = bias.expand(b, h, bias.shape[2], nk).reshape(b * h, bias.shape[2], nk)
-            scores = torch.baddbmm(bias, qs, kt)
+        scores = torch.bmm(qs, kt)  # [B H, Nq, Nk]
+        if bias is not None:  # broadcast add (fused into the softmax when compiled)
+            scores = (scores.view(b, h, nq, nk) + bias).view(b * h, nq, nk)
         return (scores.softmax(dim=-1) @ v.reshape(b * h, nk, -1)).view(b, h, nq, -1)  # [B, H, Nq, D]
-    return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, enable_gqa=k.shape[1] != q.shape[1])
+    return F.scaled_dot_product_attention(q, k, v, attn_mask=bias, enable_gqa=k.shape[1] != q.shape[1])
 
 
 class SwiGLU(nn.Module):
@@ -106,7 +123,8 @@ class TransformerBlock(nn.Module):
         return x + self.mlp(self.norm2(x))
 
     def forward(self, x: torch.Tensor, key_mask: torch.Tensor | None):
-        """``x [B, N, W]``, ``key_mask`` bool ``[B, N]`` -> (``[B, N, W]``, (k, v))."""
+        """``x [B, N, W]``, ``key_mask`` bool ``[B, N]`` or its :func:`attention_bias` ->
+        (``[B, N, W]``, (k, v))."""
         q, k, v = self.qkv(x)
         return self.finish(x, attention(q, k, v, key_mask)), (k, v)
 
@@ -162,17 +180,25 @@ class ExpertBlock(nn.Module):
         self.gate_up = ExpertLinear(e, width, 2 * mlp_hidden)
         self.down = ExpertLinear(e, mlp_hidden, width)
 
-    def _heads(self, t: torch.Tensor, h: int) -> torch.Tensor:
-        e, b, k, _ = t.shape
-        t = t.view(e, b, k, h, self.head_dim).permute(1, 3, 0, 2, 4)  # [B, h, E, K, D]
-        return t.reshape(b, h, e * k, self.head_dim)  # [B, h, E K, D]
-
-    def qkv(self, x: torch.Tensor):
-        """``x [E, B, K, W_e]`` -> ``q [B, H, E K, D]``, ``k, v [B, H_kv, E K, D]``."""
+    def _project(self, x: torch.Tensor):
+        """``x [E, B, K, W_e]`` -> per-expert ``q [E, B, K, H, D]``, ``k, v [E, B, K, H_kv, D]``
+        (views of one projection)."""
+        e, b, n, _ = x.shape
         qkv = self.qkv_proj(F.rms_norm(x, (x.shape[-1],), eps=1e-6))  # [E, B, K, (H + 2 H_kv) D]
         hd = self.head_dim
         q, k, v = qkv.split([self.heads * hd, self.kv_heads * hd, self.kv_heads * hd], -1)
-        return self._heads(q, self.heads), self._heads(k, self.kv_heads), self._heads(v, self.kv_heads)
+        return (q.view(e, b, n, self.heads, hd), k.view(e, b, n, self.kv_heads, hd),
+                v.view(e, b, n, self.kv_heads, hd))
+
+    @staticmethod
+    def _merge(t: torch.Tensor) -> torch.Tensor:
+        """``[E, B, K, h, D]`` -> ``[B, h, E K, D]`` (experts' tokens in sequence order)."""
+        e, b, n, h, d = t.shape
+        return t.permute(1, 3, 0, 2, 4).reshape(b, h, e * n, d)
+
+    def qkv(self, x: torch.Tensor):
+        """``x [E, B, K, W_e]`` -> ``q [B, H, E K, D]``, ``k, v [B, H_kv, E K, D]``."""
+        return tuple(self._merge(t) for t in self._project(x))
 
     def finish(self, x: torch.Tensor, attn: torch.Tensor) -> torch.Tensor:
         """Residual update from ``attn [B, H, E K, D]``; returns ``[E, B, K, W_e]``."""
@@ -187,19 +213,22 @@ class ExpertBlock(nn.Module):
         """Answer tokens ``x [E, B, K, W_e]`` over cached ``ctx_k, ctx_v [B, H_kv, N_q, D]``.
 
         ``key_mask`` bool ``[B, N_q + E K]``: the keys that may be attended (query keys, then
-        answer keys; padding False), e.g. ``torch.cat([query_mask, answer_mask], 1)``, built once
-        per forward rather than per layer. ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers
+        answer keys; padding False), e.g. ``torch.cat([query_mask, answer_mask], 1)``, or its
+        :func:`attention_bias`, built once per forward rather than per layer. ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers
         ``[B, H_kv, N_q + E K, D]`` and the answer's keys/values are written into their tail in
         place (inference only) instead of being concatenated.
         """
-        q, k, v = self.qkv(x)
         if write_at is None:
+            q, k, v = self.qkv(x)
             k = torch.cat([ctx_k, k], dim=2)  # [B, H_kv, N_q + E K, D]
             v = torch.cat([ctx_v, v], dim=2)
-        else:
-            ctx_k[:, :, write_at:].copy_(k)
-            ctx_v[:, :, write_at:].copy_(v)
-            k, v = ctx_k, ctx_v
+        else:  # the answer's keys/values go straight into the buffers' tail: one copy each
+            q, k, v = self._project(x)  # [E, B, K, h, D]
+            e, b, n = k.shape[:3]
+            for new_kv, buf in ((k, ctx_k), (v, ctx_v)):  # [B, H_kv, E, K, D] views of the tail
+                buf[:, :, write_at:].view(b, self.kv_heads, e, n, self.head_dim).copy_(
+                    new_kv.permute(1, 3, 0, 2, 4))
+            q, k, v = self._merge(q), ctx_k, ctx_v
         return self.finish(x, attention(q, k, v, key_mask))
 
 
@@ -224,7 +253,8 @@ def packed_attention(query_block: TransformerBlock, expert_block: ExpertBlock,
     query-to-answer block.
 
     Args:
-        xq: ``[B, N_q, W]``; xa: ``[E, B, K, W_e]``; mask: ``[B, N, N]`` from :func:`packed_mask`.
+        xq: ``[B, N_q, W]``; xa: ``[E, B, K, W_e]``; mask: ``[B, N, N]`` from :func:`packed_mask`
+            (bool, or its :func:`attention_bias`).
 
     Returns:
         The updated ``(xq, xa)``.

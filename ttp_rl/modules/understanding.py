@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from ttp_rl.modules.encoders import ImagePatchEncoder, TextEncoder
-from ttp_rl.modules.transformer import TransformerBlock
+from ttp_rl.modules.transformer import TransformerBlock, attention_bias
 
 __all__ = ["QueryContext", "BuiltinUnderstanding"]
 
@@ -79,12 +79,13 @@ class BuiltinUnderstanding(nn.Module):
         The last layer's attention and MLP are skipped: only its keys/values are ever used.
         """
         x, mask = self.embed(images, tokens, tokens_mask, extra, extra_mask)
+        bias = attention_bias(mask, x.dtype)  # [B, N_q], once for all layers
         kv = []
         for i, block in enumerate(self.blocks):
             if i == len(self.blocks) - 1:
                 _, k, v = block.qkv(x)
                 kv.append((k, v))
             else:
-                x, (k, v) = block(x, mask)
+                x, (k, v) = block(x, bias)
                 kv.append((k, v))
         return QueryContext(tuple(kv), mask)
