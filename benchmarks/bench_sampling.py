@@ -8,6 +8,10 @@ velocity of both schedules through ``torch.compile``). The schedules are timed i
 :func:`_flops.attention_flops`; compilation changes no FLOP). The LAST line printed is one JSON
 object: ``steps``, ``ms_cached``, ``ms_uncached``, ``speedup`` (uncached / cached),
 ``flops_ratio`` (uncached / cached FLOPs), ``efficiency`` (speedup / flops_ratio),
+``speedup_paired`` / ``efficiency_paired`` (the median of each round's own uncached / cached
+ratio, with its interquartile range ``speedup_paired_iqr``: this shared machine's speed drifts by
+20-35% within minutes, which moves the separate medians' ratio by about as much as the 0.8 target's
+margin),
 ``ms_one_forward`` (one training-style forward: encode the query + one velocity) for the
 sampler's default, eager mode; the same figures compiled under ``compiled`` (unless
 ``--no-compile``); the token counts and the FLOPs.
@@ -86,8 +90,12 @@ def _measure(sampler, model, obs, cfg, dtype, repeats: int) -> dict:
             t_u.append(_time(uncached))
             t_f.append(_time(one_forward))
     ms_c, ms_u, ms_f = (statistics.median(t) for t in (t_c, t_u, t_f))
+    # each round's own ratio (its two samples ran back to back): robust to the machine's drift
+    ratios = sorted(u / c for c, u in zip(t_c, t_u, strict=True))
+    q1, _, q3 = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3
     return {"ms_cached": round(ms_c, 2), "ms_uncached": round(ms_u, 2),
-            "speedup": round(ms_u / ms_c, 3), "ms_one_forward": round(ms_f, 2),
+            "speedup": round(ms_u / ms_c, 3), "speedup_paired": round(statistics.median(ratios), 3),
+            "speedup_paired_iqr": [round(q1, 3), round(q3, 3)], "ms_one_forward": round(ms_f, 2),
             "max_abs_diff": float(max_diff)}
 
 
@@ -121,6 +129,7 @@ def main() -> None:
         modes["compiled"] = _measure(compiled, model, obs, cfg, dtype, repeats)
     for name, m in modes.items():
         m["efficiency"] = round(m["speedup"] / ratio, 3)
+        m["efficiency_paired"] = round(m["speedup_paired"] / ratio, 3)
         print(json.dumps({"mode": name, **m}))
     result = {
         "config": "tiny", "batch": 1, "dtype": args.dtype, "threads": args.threads,
