@@ -16,6 +16,15 @@ margin),
 sampler's default, eager mode; the same figures compiled under ``compiled`` (unless
 ``--no-compile``); the token counts and the FLOPs.
 
+What limits the efficiency: a cached denoising step is 0.48 GFLOP (the 4 expert layers' GEMMs,
+with 32 rows per expert at batch 1, and the answer's attention, 64 queries over 357 keys), while
+the query encoding and a packed step are large GEMMs (293-357 rows). On this CPU the small GEMMs
+reach 120-180 GFLOP/s in place and the small attention about 130, against 190-250 for the packed
+step's, and in eager mode about 130 framework-bound ops add some 2.5 ms to a 5-7 ms step.
+Compiling removes most of that overhead but speeds up the packed schedule as much; compiling the
+whole 10-step loop as one graph (measured, not adopted: 68 s to compile) still leaves a cached
+step at about 4 ms, an efficiency of 0.67.
+
 OpenMP's wait policy is left to the environment (recorded as ``omp_wait_policy``). On a busy
 machine ``OMP_WAIT_POLICY=PASSIVE`` keeps spinning threads from stealing each other's cores, but
 it adds a thread wake-up to every parallel op, which a batch-1 cached step (many small ops) pays

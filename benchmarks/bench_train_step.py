@@ -12,6 +12,24 @@ compilation takes a minute or two per precision). OpenMP's wait policy is left t
 environment (recorded as ``omp_wait_policy``; see ``bench_sampling.py``). The LAST line
 printed is one JSON object (per-dtype records are printed before it).
 
+What limits the bf16 MFU (the compiled tiny step at batch 16, profiled with ``torch.profiler`` and
+inductor's ``cpp.enable_kernel_profile``):
+
+- GEMMs take about 56% of the step and average about 1.1 TFLOP/s, some 45% of the reference
+  matmul (2.2-2.5 TFLOP/s on AMX). The weight-gradient GEMMs (a transposed operand, reduction over
+  ``batch * N_q = 4688`` rows) reach 0.85-1.05 TFLOP/s; the attention GEMMs, whose inner or outer
+  size is the head dim 64, 0.27-0.63.
+- Inductor's fused elementwise kernels take about 36%: SwiGLU's SiLU forward and backward on
+  ``[4688, 1024]`` (the backward kernel evaluates ``exp`` twice and divides twice per element,
+  compute-bound at about 6 cycles per element), softmax forward and backward over the
+  ``[96, 293, 293]`` score matrices, RMSNorm forward and backward, the heads' layout copies.
+- The fused AdamW update takes about 2.5%.
+
+So even free elementwise work would leave the MFU near 0.45, and 0.3 needs that share halved. A wider
+model shifts the balance (GEMM FLOPs grow with the width squared, elementwise work linearly): the
+small config (width 768) reaches 0.256. ``max-autotune`` (inductor's AMX GEMM templates) was
+measured and gives no gain here (0.19).
+
     python benchmarks/bench_train_step.py [--quick] [--batch 16] [--no-compile] [--threads 2]
 """
 
