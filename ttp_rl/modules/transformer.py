@@ -34,9 +34,9 @@ def attention_bias(key_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
     where it is False; same shape (``[B, Nk]`` or ``[B, Nq, Nk]``), in ``dtype``.
 
     A forward that runs several layers over the same keys builds it once and passes it to every
-    :func:`attention` call: the fused CPU kernel takes an additive mask as is, while a bool mask is
-    converted on every call (measured on this project's CPU: a cached denoising step's attention,
-    64 queries over 357 keys, takes 207 us with the bias and 383 us with the bool mask).
+    :func:`attention` call: the fused kernel takes an additive mask as is, while a bool mask is
+    converted into this form again on every call (and in the training path, every layer built its
+    own bias).
     """
     if key_mask.dtype != torch.bool:
         raise TypeError(f"attention_bias: key_mask must be bool, got {key_mask.dtype}")
@@ -214,9 +214,10 @@ class ExpertBlock(nn.Module):
 
         ``key_mask`` bool ``[B, N_q + E K]``: the keys that may be attended (query keys, then
         answer keys; padding False), e.g. ``torch.cat([query_mask, answer_mask], 1)``, or its
-        :func:`attention_bias`, built once per forward rather than per layer. ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers
-        ``[B, H_kv, N_q + E K, D]`` and the answer's keys/values are written into their tail in
-        place (inference only) instead of being concatenated.
+        :func:`attention_bias`, built once per forward rather than per layer.
+        ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers ``[B, H_kv, N_q + E K, D]`` and the
+        answer's keys/values are written into their tail in place (inference only) instead of
+        being concatenated.
         """
         if write_at is None:
             q, k, v = self.qkv(x)
