@@ -20,17 +20,6 @@ def test_sliced_wasserstein_matches_hand_computation():
         torch.testing.assert_close(d[b], want)
 
 
-def test_sliced_wasserstein_to_several_anchors_equals_one_at_a_time():
-    x, anchors = torch.randn(3, 5, 4), torch.randn(3, 2, 4)
-    theta = random_directions(6, 4)
-    mask = torch.ones(3, 5, dtype=torch.bool)
-    mask[2, 3:] = False
-    d = sliced_wasserstein_to_anchor(x, anchors, theta, mask)
-    assert d.shape == (3, 2)
-    for a in range(2):
-        torch.testing.assert_close(d[:, a], sliced_wasserstein_to_anchor(x, anchors[:, a], theta, mask))
-
-
 def test_gate_values_and_formula():
     torch.manual_seed(0)
     gate = ManifoldPreservingGate(width=8, dim=6, num_projections=16, lam=0.1, tau=2.0)

@@ -43,27 +43,22 @@ def random_directions(num: int, dim: int, *, device=None, dtype=None,
 
 def sliced_wasserstein_to_anchor(x: torch.Tensor, anchor: torch.Tensor, directions: torch.Tensor,
                                  mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Sliced squared W2 between the token set ``x [B, N, d]`` and one anchor point ``[B, d]`` (or
-    each of ``A`` anchor points ``[B, A, d]``, projecting the tokens once for all of them).
+    """Sliced squared W2 between the token set ``x [B, N, d]`` and one anchor point ``[B, d]``.
 
     Args:
-        x: ``[B, N, d]``; anchor: ``[B, d]`` or ``[B, A, d]``; directions: ``[M, d]`` unit vectors;
+        x: ``[B, N, d]``; anchor: ``[B, d]``; directions: ``[M, d]`` unit vectors;
         mask: bool ``[B, N]``, True on tokens that count.
 
     Returns:
-        ``[B]`` (or ``[B, A]``): ``1/M sum_i mean_n (theta_i . x_n - theta_i . anchor)^2``.
+        ``[B]``: ``1/M sum_i mean_n (theta_i . x_n - theta_i . anchor)^2``.
     """
-    single = anchor.ndim == 2
-    anchors = anchor[:, None] if single else anchor  # [B, A, d]
     px = x @ directions.T  # [B, N, M]
-    pa = anchors @ directions.T  # [B, A, M]
-    sq = (px[:, None] - pa[:, :, None]).pow(2).mean(-1)  # [B, A, N]
+    pa = (anchor @ directions.T)[:, None, :]  # [B, 1, M]
+    sq = (px - pa).pow(2).mean(-1)  # [B, N]
     if mask is None:
-        dist = sq.mean(-1)
-    else:
-        w = mask.to(sq.dtype)[:, None]  # [B, 1, N]
-        dist = (sq * w).sum(-1) / w.sum(-1).clamp_min(1.0)
-    return dist[:, 0] if single else dist  # [B] / [B, A]
+        return sq.mean(-1)
+    w = mask.to(sq.dtype)
+    return (sq * w).sum(-1) / w.sum(-1).clamp_min(1.0)
 
 
 class ManifoldPreservingGate(nn.Module):
@@ -94,9 +89,11 @@ class ManifoldPreservingGate(nn.Module):
         if len(anchors) != len(self.anchor_proj):
             raise ValueError(f"MPG expects {len(self.anchor_proj)} anchors, got {len(anchors)}")
         h_hat = F.layer_norm(e_obs, (self.dim,))
-        z_hat = F.layer_norm(torch.stack([proj(z) for proj, z in zip(self.anchor_proj, anchors)], 1),
-                             (self.dim,))  # [B, A, d]
-        d = sliced_wasserstein_to_anchor(h_hat, z_hat, directions, mask).mean(-1)  # [B]: mean_m D_m
+        dists = [
+            sliced_wasserstein_to_anchor(h_hat, F.layer_norm(proj(z), (self.dim,)), directions, mask)
+            for proj, z in zip(self.anchor_proj, anchors)
+        ]
+        d = torch.stack(dists, 0).mean(0)  # [B]
         return torch.exp(-d / self.tau)
 
     def forward(self, h: torch.Tensor, anchors: list[torch.Tensor], mask: torch.Tensor | None = None,

@@ -54,7 +54,7 @@ def euler_integrate(velocity_fn: Callable[[State, float, int], State], x0: State
     x = list(x0)
     for i in range(num_steps):
         v = velocity_fn(x, i * dt, i)
-        x = [None if xi is None else torch.add(xi, vi, alpha=dt) for xi, vi in zip(x, v, strict=True)]
+        x = [None if xi is None else xi + dt * vi for xi, vi in zip(x, v, strict=True)]
     return x
 
 
@@ -142,9 +142,9 @@ class FlowSampler(nn.Module):
             else:
                 v_act, v_tac, _ = velocity_fn(obs, x[0], tau, x[1], tau, **kwargs)
             # the next step's MPG anchors: this step's clean estimate x1_hat = x_t + (1 - t) v
-            anchors[0] = torch.add(x[0], v_act, alpha=1.0 - t)
+            anchors[0] = x[0] + (1.0 - t) * v_act
             if v_tac is not None:
-                anchors[1] = torch.add(x[1], v_tac, alpha=1.0 - t)
+                anchors[1] = x[1] + (1.0 - t) * v_tac
             return [v_act, v_tac]
 
         action, tactile = euler_integrate(velocity, [noise_act, noise_tac], num_steps)

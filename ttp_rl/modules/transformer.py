@@ -67,9 +67,11 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_mask: torch
         nk = k.shape[2]
         qs = (q * d**-0.5).reshape(b * h, nq, d)  # scale the small operand, not the scores
         kt = k.transpose(-1, -2).reshape(b * h, d, nk)
-        scores = torch.bmm(qs, kt)  # [B H, Nq, Nk]
-        if bias is not None:  # broadcast add (fused into the softmax when compiled)
-            scores = (scores.view(b, h, nq, nk) + bias).view(b * h, nq, nk)
+        if bias is None:
+            scores = torch.bmm(qs, kt)  # [B H, Nq, Nk]
+        else:  # the additive bias fused into the matmul
+            bias = bias.expand(b, h, bias.shape[2], nk).reshape(b * h, bias.shape[2], nk)
+            scores = torch.baddbmm(bias, qs, kt)
         return (scores.softmax(dim=-1) @ v.reshape(b * h, nk, -1)).view(b, h, nq, -1)  # [B, H, Nq, D]
     return F.scaled_dot_product_attention(q, k, v, attn_mask=bias, enable_gqa=k.shape[1] != q.shape[1])
 
