@@ -100,7 +100,7 @@ def _measure(sampler, model, obs, cfg, dtype, repeats: int) -> dict:
             t_f.append(_time(one_forward))
     ms_c, ms_u, ms_f = (statistics.median(t) for t in (t_c, t_u, t_f))
     # each round's own ratio (its two samples ran back to back): robust to the machine's drift
-    ratios = sorted(u / c for c, u in zip(t_c, t_u, strict=True))
+    ratios = [u / c for c, u in zip(t_c, t_u, strict=True)]
     q1, _, q3 = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3
     return {"ms_cached": round(ms_c, 2), "ms_uncached": round(ms_u, 2),
             "speedup": round(ms_u / ms_c, 3), "speedup_paired": round(statistics.median(ratios), 3),

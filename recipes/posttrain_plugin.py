@@ -50,6 +50,12 @@ def _cache_root(cache_dir: str | None) -> Path:
     return (Path(base) if base else Path.home() / ".cache" / "ttp_rl") / "plugin_demos"
 
 
+def _task_tag(*, clearance: float, start_offset_yz: float, start_yaw: float,
+              expert_noise: float) -> str:
+    """The part of a cache name that the task variant and the expert's noise determine."""
+    return f"c{clearance:g}-s{start_offset_yz:g}-y{start_yaw:g}-e{expert_noise:g}"
+
+
 def env_kwargs(*, clearance: float, camera_size: int, max_episode_steps: int, history: int,
                stride: int, rgb: bool, start_offset_yz: float, start_yaw: float) -> dict:
     """Keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env` for the task."""
@@ -97,8 +103,9 @@ def ensure_demos(*, env_id: str, episodes: int, seed: int, clearance: float, cam
     from ttp_rl.envs.demos import collect_episodes
     from ttp_rl.envs.experts.plug_in import PlugInExpert
 
-    name = (f"{env_id}-seed{seed}-n{episodes}-c{clearance:g}-s{start_offset_yz:g}-y{start_yaw:g}"
-            f"-e{expert_noise:g}-img{camera_size}-T{max_episode_steps}")
+    tag = _task_tag(clearance=clearance, start_offset_yz=start_offset_yz, start_yaw=start_yaw,
+                    expert_noise=expert_noise)
+    name = f"{env_id}-seed{seed}-n{episodes}-{tag}-img{camera_size}-T{max_episode_steps}"
     root = _cache_root(cache_dir) / name
     if (root / lf.INFO_PATH).exists():
         return root, True
@@ -131,14 +138,13 @@ def expert_rates(*, splits: dict, episodes: int, seed: int, kwargs: dict, cache_
     from ttp_rl.envs.evaluate import evaluate_policy
     from ttp_rl.envs.experts.plug_in import PlugInExpert
 
-    t = kwargs["env_kwargs"]
-    name = (f"expert-{'-'.join(splits.values())}-seed{seed}-n{episodes}-c{t['clearance']:g}"
-            f"-s{t['start_offset_yz']:g}-y{t['start_yaw']:g}-e{expert_noise:g}"
+    task = {k: kwargs["env_kwargs"][k] for k in ("clearance", "start_offset_yz", "start_yaw")}
+    tag = _task_tag(**task, expert_noise=expert_noise)
+    name = (f"expert-{'-'.join(splits.values())}-seed{seed}-n{episodes}-{tag}"
             f"-T{kwargs['max_episode_steps']}.json")
     path = _cache_root(cache_dir) / name
     if path.exists():
         return json.loads(path.read_text())
-    task = {k: t[k] for k in ("clearance", "start_offset_yz", "start_yaw")}
     state_kwargs = {**kwargs, "obs_mode": "state", "env_kwargs": task}
     report = evaluate_policy(lambda: PlugInExpert(seed=seed, estimate_noise=expert_noise),
                              splits=splits, episodes=episodes, seed=seed, env_kwargs=state_kwargs)

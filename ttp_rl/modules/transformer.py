@@ -35,8 +35,7 @@ def attention_bias(key_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
 
     A forward that runs several layers over the same keys builds it once and passes it to every
     :func:`attention` call: the fused kernel takes an additive mask as is, while a bool mask is
-    converted into this form again on every call (and in the training path, every layer built its
-    own bias).
+    converted into this form again on every call.
     """
     if key_mask.dtype != torch.bool:
         raise TypeError(f"attention_bias: key_mask must be bool, got {key_mask.dtype}")
@@ -58,8 +57,8 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, key_mask: torch
     if key_mask is not None:
         if key_mask.dtype == torch.bool:
             key_mask = attention_bias(key_mask, q.dtype)
-        bias = key_mask[:, None, None, :] if key_mask.ndim == 2 else key_mask[:, None]
-        bias = bias.to(q.dtype)  # [B, 1, 1 | Nq, Nk]; a no-op unless autocast changed q's dtype
+        # [B, 1, 1 | Nq, Nk]; the cast is a no-op unless autocast changed q's dtype
+        bias = (key_mask[:, None, None, :] if key_mask.ndim == 2 else key_mask[:, None]).to(q.dtype)
     if q.is_cpu and torch.is_grad_enabled():
         b, h, nq, d = q.shape
         if k.shape[1] != h:
