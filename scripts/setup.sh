@@ -12,6 +12,7 @@
 #   4. installs a Vulkan driver SAPIEN accepts (scripts/install_vulkan.sh: Mesa lavapipe from
 #      Debian's bookworm-backports, extracted privately; the system stays untouched).
 # Environment: TTP_RL_VENV (default .venv), TTP_RL_PYTHON (default python3.11 or python3),
+# TTP_RL_SETUP_NEED_GIB (free space a fresh install asks for, default 5),
 # TTP_RL_SKIP_VULKAN=1 to skip step 4.
 set -euo pipefail
 
@@ -27,6 +28,21 @@ fi
 if ! "$py" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)'; then
   log "ttp_rl needs Python 3.11; '$py' is $("$py" --version 2>&1). Set TTP_RL_PYTHON."
   exit 1
+fi
+
+# A fresh install needs room: torch and the extras take about 3.6 GiB in the venv, the Vulkan
+# driver, datasets and compile caches some more. Fail here, with the numbers, rather than deep
+# inside pip with "No space left on device".
+need_gib="${TTP_RL_SETUP_NEED_GIB:-5}"
+if [ ! -f "$venv/.ttp_rl-installed" ]; then
+  probe="$venv"; while [ ! -e "$probe" ]; do probe="$(dirname "$probe")"; done
+  free_kib="$(df -Pk "$probe" | awk 'NR == 2 {print $4}')"
+  if [ "$free_kib" -lt $((need_gib * 1024 * 1024)) ]; then
+    log "only $((free_kib / 1024)) MiB free on the file system of $probe; a fresh install of" \
+        "ttp_rl needs about ${need_gib} GiB there (torch and the extras take ~3.6 GiB)." \
+        "Free some space, or point TTP_RL_VENV at a larger disk."
+    exit 1
+  fi
 fi
 
 if [ ! -x "$venv/bin/python" ]; then
