@@ -109,3 +109,27 @@ def test_pad_frame_rotation_matches_the_link_matrices(env):
         want = sensor._frames[i] @ rot.T @ np.asarray(f)  # [3] (n, u, v)
         got = world_to_pad(sensor._link_q[i], sensor._axes[i], f)
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+def test_shear_sums_a_pads_shares_over_its_contacts(env):
+    """A pad that touches a held body with several contacts carries the sum of their shares of
+    the body's load: splitting a pad's press between two contacts changes nothing."""
+    import numpy as np
+
+    env.set_seed(0)
+    _hold(env, env.reset(), 0.0, 8)
+    sensor = env.base_env.ms_env.tactile
+    plug = env.base_env.ms_env.unwrapped._plug_body
+    sensor._read_link_poses()
+    prev_vel = dict(sensor._prev_vel)
+
+    def pad_forces(pads):  # [(pad, press)] -> per pad [n, u, v], with the same previous velocity
+        sensor._prev_vel = dict(prev_vel)
+        net = [[0.0, 0.0, 0.0] for _ in sensor._axes]
+        sensor._reconstruct_shear([], {id(plug): (plug, pads)}, net, sensor._inv_dt)
+        return np.array(net)  # [P, 3]
+
+    whole = pad_forces([(0, 2.0), (1, 2.0)])
+    split = pad_forces([(0, 1.5), (1, 2.0), (0, 0.5)])
+    assert np.abs(whole[:, 1:]).sum() > 0  # the plug's weight loads the pads tangentially
+    np.testing.assert_allclose(split, whole, rtol=1e-6, atol=1e-9)

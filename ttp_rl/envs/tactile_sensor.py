@@ -287,12 +287,14 @@ class ContactTactileSensor(BaseSensor):
         PhysX contact reports carry normal impulses only (no friction), so the load a grasp
         carries tangentially (e.g. a plug jammed against a socket) is invisible in them. For
         each dynamic body on the pads: ``F_pads = m a - m g - F_other`` (``F_other``: the forces
-        of its contacts in ``rest``, those not on a pad), split between the pads in proportion to
-        their normal forces. Python floats throughout (3-vectors).
+        of its contacts in ``rest``, those not on a pad), split between its contacts on the pads
+        in proportion to their normal forces. A pad's tangential force is the sum of its shares,
+        over its contacts and over the bodies it holds. Python floats throughout (3-vectors).
         """
         cfg = self.config
         max_sep, dt, prev_vel = cfg.max_separation, cfg.control_dt, self._prev_vel
         qs, axes = self._link_q, self._axes
+        shear: dict[int, list[float]] = {}  # pad -> its (u, v) force from the held bodies
         for key, (body, pads) in held.items():
             load = pads_load_on_body(body, key, rest, prev_vel, max_sep, inv_dt, dt, cfg.gravity)
             if load is None:
@@ -303,8 +305,14 @@ class ContactTactileSensor(BaseSensor):
                 total += press
             for i, press in pads:
                 s = press / total
-                f = (-bx * s, -by * s, -bz * s)
-                _, net[i][1], net[i][2] = world_to_pad(qs[i], axes[i], f)
+                _, fu, fv = world_to_pad(qs[i], axes[i], (-bx * s, -by * s, -bz * s))
+                acc = shear.get(i)
+                if acc is None:
+                    shear[i] = [fu, fv]
+                else:
+                    acc[0], acc[1] = acc[0] + fu, acc[1] + fv
+        for i, (fu, fv) in shear.items():
+            net[i][1], net[i][2] = fu, fv
 
     def _point_weights(self, i: int, loaded: list) -> np.ndarray:
         """Normal force of each loaded point of one contact on pad ``i``'s nearest taxel
