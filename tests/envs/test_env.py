@@ -67,6 +67,30 @@ def test_deterministic_for_a_seed(env):
     assert not torch.equal(env.ms_env.get_info()["goal_pose"], outs[0][0])
 
 
+def test_reconfigure_on_reset_makes_an_episode_depend_on_its_seed_alone():
+    """With ``reconfigure_on_reset`` the expert's episode (grasp included: contact starts at
+    about step 22) is bit-identical whatever ran in the env before it."""
+    from ttp_rl.envs.experts.plug_in import PlugInExpert
+    from ttp_rl.envs.transforms import make_tactile_env
+
+    env = make_tactile_env("TactilePlugIn-v1", history_length=0, reconfigure_on_reset=True)
+
+    def episode(seed: int, steps: int = 30) -> torch.Tensor:  # [steps, 200 + P*H*W]
+        env.set_seed(seed)
+        td, policy, rows = env.reset(), PlugInExpert(seed=0), []
+        for _ in range(steps):
+            td = env.step(policy(td))["next"]
+            rows.append(torch.cat([td[keys.STATE_KEY], td[keys.TACTILE_NATIVE_KEY].flatten()]))
+        return torch.stack(rows)
+
+    try:
+        first, _, again = episode(3), episode(5), episode(3)
+    finally:
+        env.close()
+    assert first[-1, 200:].abs().sum() > 0  # the pads touch the plug by then
+    assert torch.equal(first, again)
+
+
 def test_out_of_bounds_action_is_clipped_and_counted(env):
     env.set_seed(0)
     td = env.reset()

@@ -99,7 +99,11 @@ class ManiSkillTactileEnv(EnvBase):
             embodiment's from :func:`ttp_rl.spaces.tactile_robot.make_tactile_projector`).
         env_kwargs: extra keyword arguments of the ManiSkill task (e.g. ``clearance=1e-3``).
         seed: seeds the episodes until :meth:`set_seed` is called (every episode gets an
-            explicit ManiSkill seed, so rollouts are reproducible).
+            explicit ManiSkill seed: an env built and seeded alike replays the same episodes).
+        reconfigure_on_reset: rebuild the scene at every reset (ManiSkill's ``reconfigure``;
+            ~0.25 s here, against ~7 ms), so an episode depends on its seed alone. Otherwise
+            PhysX keeps float-level state from earlier episodes: the same seed gives the same
+            initial state, but trajectories part by ~1e-6 once contact starts.
         device: torch device of the outputs (the simulator runs on the CPU).
 
     Examples:
@@ -123,6 +127,7 @@ class ManiSkillTactileEnv(EnvBase):
         tactile_projector: torch.nn.Module | None = None,
         env_kwargs: dict | None = None,
         seed: int = 0,
+        reconfigure_on_reset: bool = False,
         device: torch.device | str = "cpu",
     ) -> None:
         if obs_mode not in ("state", "rgb"):
@@ -193,6 +198,7 @@ class ManiSkillTactileEnv(EnvBase):
         self._ep = Episode()
         self._seed: int | None = None
         self._rng = np.random.default_rng(int(seed))
+        self.reconfigure_on_reset = bool(reconfigure_on_reset)
         self._make_specs()
 
     @property
@@ -292,7 +298,7 @@ class ManiSkillTactileEnv(EnvBase):
             seed = int(self._rng.integers(2**31))
         ep = self._ep
         # after a physics blow-up, rebuild the scene rather than trust PhysX's state
-        options = {"reconfigure": True} if ep.unstable else None
+        options = {"reconfigure": True} if ep.unstable or self.reconfigure_on_reset else None
         _, info = self.ms_env.reset(seed=seed, options=options)
         ep.bind(self.ms_env)
         ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_field = False, 0, 0, None

@@ -106,8 +106,9 @@ def evaluate_policy(
     Keyword Args:
         splits: split name -> env id.
         episodes: episodes per split.
-        seed: the fixed seed of every split's env (episode ``i`` of a split is the same for
-            every policy).
+        seed: the fixed seed of every split's env (episode ``i`` of a split starts from the same
+            state for every policy; with ``env_kwargs={"reconfigure_on_reset": True}`` it also
+            carries no float-level physics state from the policy's earlier episodes).
         metrics: info entries summarised (read at each episode's last step).
         env_kwargs: keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env`.
         out_path: write the report there as JSON.
