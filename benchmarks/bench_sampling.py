@@ -24,11 +24,7 @@ step's, and in eager mode about 130 framework-bound ops add some 2.5 ms to a 5-7
 Compiling removes most of that overhead but speeds up the packed schedule as much; compiling the
 whole 10-step loop as one graph (measured, not adopted: 68 s to compile) still leaves a cached
 step at about 4 ms, an efficiency of 0.67; inductor's freezing (prepacked weights) changes
-nothing (paired efficiency 0.65 against 0.66 without it, one process). What would help: the
-action and tactile experts have the same shapes, and one batched GEMM of both runs their 32-row
-projections 1.5-1.7x faster than two linears here (e.g. ``[32, 192] x [192, 576]``: 53 us
-against 85 us for the pair), an estimated efficiency of about 0.7; it changes the experts'
-weight layout and the numerics, and is not done.
+nothing (paired efficiency 0.65 against 0.66 without it, one process).
 
 OpenMP's wait policy is left to the environment (recorded as ``omp_wait_policy``). On a busy
 machine ``OMP_WAIT_POLICY=PASSIVE`` keeps spinning threads from stealing each other's cores, but
