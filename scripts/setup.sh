@@ -34,7 +34,8 @@ fi
 # driver, datasets and compile caches some more. Fail here, with the numbers, rather than deep
 # inside pip with "No space left on device".
 need_gib="${TTP_RL_SETUP_NEED_GIB:-5}"
-if [ ! -f "$venv/.ttp_rl-installed" ]; then
+stamp="$venv/.ttp_rl-installed"  # written after a successful install (step 3)
+if [ ! -f "$stamp" ]; then
   probe="$venv"; while [ ! -e "$probe" ]; do probe="$(dirname "$probe")"; done
   free_kib="$(df -Pk "$probe" | awk 'NR == 2 {print $4}')"
   if [ "$free_kib" -lt $((need_gib * 1024 * 1024)) ]; then
@@ -56,7 +57,6 @@ if ! "$venv/bin/python" -c 'import torch, sys; sys.exit(0 if torch.__version__.s
   "${pip[@]}" install -q "torch==2.13.0"
 fi
 
-stamp="$venv/.ttp_rl-installed"
 want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   log "installing ttp_rl and its extras"
