@@ -213,3 +213,19 @@ def test_generator_is_deterministic():
 def test_bad_side_raises():
     with pytest.raises(ValueError, match=r"side must be 'right' or 'left', got 'both'"):
         load_standin_hand("both")
+
+
+def test_faces_do_not_depend_on_the_cpus_rounding(monkeypatch):
+    """The band triangulation decides ties between equal angles the same way whatever the last
+    bits of arctan2 are (they differ between CPU kinds: AVX2-only machines built other faces)."""
+    reference = build_standin_mesh().faces
+    rng = np.random.default_rng(0)
+    exact = np.arctan2
+
+    def jittered(y, x, *args, **kwargs):  # +-4 ulp, as another CPU's SIMD kernel might round
+        out = exact(y, x, *args, **kwargs)
+        return out + np.spacing(out) * rng.integers(-4, 5, size=np.shape(out))
+
+    monkeypatch.setattr(np, "arctan2", jittered)
+    for _ in range(3):
+        assert np.array_equal(build_standin_mesh().faces, reference)

@@ -128,6 +128,9 @@ class StandinMesh:
 PARTS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
 
 
+_ANGLE_TIE = 1e-9  # rad: angles closer than this are one angle (see _Builder.zipper)
+
+
 class _Builder:
     def __init__(self) -> None:
         self.verts: list[np.ndarray] = []
@@ -169,7 +172,12 @@ class _Builder:
         na, nb = len(loop_a), len(loop_b)
         i = j = 0
         while i < na or j < nb:
-            if j >= nb or (i < na and ta[i + 1] <= tb[j + 1]):
+            # Many a- and b-vertices sit at the same angle by design (rings of equal counts);
+            # computed, such a tie differs by an ulp or two whose sign depends on the CPU's
+            # arctan2 / dot-product kernels, and it decides the band's diagonal. A tie within
+            # _ANGLE_TIE advances along a, so the faces are the same on every CPU (real angle
+            # gaps here are >= 0.0098 rad; ties are exact or within 2e-16).
+            if j >= nb or (i < na and ta[i + 1] <= tb[j + 1] + _ANGLE_TIE):
                 self.faces.append((loop_a[i % na], loop_a[(i + 1) % na], loop_b[j % nb]))
                 i += 1
             else:
