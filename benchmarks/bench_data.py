@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ttp_rl.train.precision import cpu_info
+
 
 def write_synthetic(root: Path, *, episodes: int, length: int, size: int, seed: int = 0) -> None:
     from ttp_rl.data.lerobot_format import (
@@ -120,6 +122,7 @@ def main() -> None:
         "views": 1,
         "chunk_history_stride": [32, 4, 8],
         "num_workers": args.workers,
+        "machine": cpu_info(),
     }))
 
 

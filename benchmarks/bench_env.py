@@ -215,6 +215,9 @@ def main(argv=None) -> dict:
     if not args.no_camera:
         result["camera"] = run("rgb", cam_steps, max(1, repeats - 1), args.seed)
         print("camera:", result["camera"], flush=True)
+    from ttp_rl.train.precision import cpu_info
+
+    result["machine"] = cpu_info()
     print(json.dumps(result))
     return result
 

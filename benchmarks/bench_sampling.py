@@ -33,7 +33,11 @@ far more than the recompute-everything schedule: measured here on a quiet machin
 cached step takes 15 ms with PASSIVE and 8 ms with the default.
 
     python benchmarks/bench_sampling.py [--quick] [--no-compile] [--threads 2]
-        [--dtype float32|bfloat16]
+        [--dtype auto|float32|bfloat16]
+
+``--dtype auto`` (the default) casts the model to bf16 where the CPU does bf16 natively (AMX or
+AVX512-BF16) and keeps fp32 elsewhere (:func:`ttp_rl.train.precision.resolve_precision`); the
+JSON line names the dtype run and the CPU (``machine``).
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from ttp_rl.modules import TTPConfig, make_fake_batch, make_ttp_policy
 from ttp_rl.modules.model import Observation
+from ttp_rl.train.precision import cpu_info, resolve_precision
 
 
 def _observation(policy, td) -> Observation:
@@ -114,7 +119,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--dtype", choices=["float32", "bfloat16"], default="float32")
+    parser.add_argument("--dtype", choices=["auto", "float32", "bfloat16"], default="auto")
     parser.add_argument("--no-compile", dest="compile", action="store_false",
                         help="eager only (default: eager, then compiled)")
     args = parser.parse_args()
@@ -122,6 +127,8 @@ def main() -> None:
     torch.manual_seed(0)
     repeats = args.repeats or (5 if args.quick else 15)
     cfg = TTPConfig.tiny()
+    if args.dtype == "auto":
+        args.dtype = "bfloat16" if resolve_precision("auto").dtype is not None else "float32"
     dtype = getattr(torch, args.dtype)
     policy = make_ttp_policy(cfg, tokenize=False).eval()
     policy.model.to(dtype)
@@ -147,7 +154,7 @@ def main() -> None:
         "steps": sampler.num_steps, **modes["eager"], "flops_ratio": round(ratio, 3),
         "gflops_cached": round(flops_c / 1e9, 3), "gflops_uncached": round(flops_u / 1e9, 3),
         "query_tokens": cfg.num_query_tokens, "answer_tokens": cfg.num_answer_tokens,
-        "image_tokens": cfg.num_image_tokens, "repeats": repeats,
+        "image_tokens": cfg.num_image_tokens, "repeats": repeats, "machine": cpu_info(),
     }
     if args.compile:
         result["compiled"] = modes["compiled"]

@@ -30,7 +30,14 @@ model shifts the balance (GEMM FLOPs grow with the width squared, elementwise wo
 small config (width 768) reaches 0.256. ``max-autotune`` (inductor's AMX GEMM templates) was
 measured and gives no gain here (0.19).
 
+Precisions: fp32 always; bf16 autocast only where the CPU does bf16 natively (AMX or
+AVX512-BF16, :func:`ttp_rl.train.precision.native_bf16`): emulated bf16 on an AVX2-only CPU is
+about 40x slower and would only time the emulation. ``--dtypes float32,bfloat16`` forces both.
+Each record's ``mfu`` divides by the matmul peak of the dtype it ran, on the CPU it ran on; the
+summary names that CPU (``machine``: model name, torch's capability, bf16 features, threads).
+
     python benchmarks/bench_train_step.py [--quick] [--batch 16] [--no-compile] [--threads 2]
+        [--dtypes auto|float32|float32,bfloat16]
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from ttp_rl.modules import get_config, make_fake_batch, make_ttp_policy
 from ttp_rl.objectives import FlowMatchingLoss
+from ttp_rl.train.precision import cpu_info, native_bf16
 
 
 class _Setup:
@@ -111,11 +119,20 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--no-compile", dest="compile", action="store_false",
                         help="run eagerly (default: torch.compile the model's forward)")
+    parser.add_argument("--dtypes", default="auto",
+                        help="comma-separated float32 / bfloat16, or auto (bf16 where native)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     steps = args.steps or (4 if args.quick else 12)
+    if args.dtypes == "auto":
+        names = ["float32"] + (["bfloat16"] if native_bf16("cpu")[0] else [])
+    else:
+        names = [n.strip() for n in args.dtypes.split(",")]
+        bad = [n for n in names if n not in ("float32", "bfloat16")]
+        if bad or not names:
+            parser.error(f"--dtypes {args.dtypes!r}: expected auto or float32 / bfloat16")
     setups = [_Setup(name, config=args.config, batch=args.batch, compile_=args.compile)
-              for name in ("float32", "bfloat16")]
+              for name in names]
     flops = {s.dtype_name: s.flops() for s in setups}
     for s in setups:  # warm-up (and compilation)
         for _ in range(2):
@@ -147,8 +164,10 @@ def main() -> None:
         "achieved_gflops": {k: r["achieved_gflops"] for k, r in records.items()},
         "matmul_gflops": {k: r["matmul_gflops"] for k, r in records.items()},
         "mfu": {k: r["mfu"] for k, r in records.items()},
-        "bf16_speedup": round(records["bfloat16"]["samples_per_s"]
-                              / records["float32"]["samples_per_s"], 3),
+        "bf16_speedup": (round(records["bfloat16"]["samples_per_s"]
+                               / records["float32"]["samples_per_s"], 3)
+                         if {"bfloat16", "float32"} <= records.keys() else None),
+        "native_bf16": native_bf16("cpu")[0], "machine": cpu_info(),
     }
     print(json.dumps(summary))
 

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import torch
 
+from ttp_rl.train.precision import cpu_info
+
 
 def make_rollout(
     *, steps: int, chunk: int, cameras: int, size: int, contacts: int, seed: int, data: str
@@ -109,6 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
         "threads": args.threads,
         "data": args.data,
         "jpeg_quality": args.jpeg_quality,
+        "machine": cpu_info(),
     }
     print(json.dumps(result))
     return result

@@ -365,7 +365,11 @@ def run(cfg: DictConfig) -> dict:
     logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
     extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
     extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
-    bf16 = torch.bfloat16 if t.bf16 else None
+    from ttp_rl.train.precision import resolve_precision
+
+    precision = resolve_precision(t.bf16, device=info.device)
+    log.info("precision %s: %s", precision.name, precision.reason)
+    bf16 = precision.dtype
     try:
         result = train(model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
                        batches=batches, total_steps=t.steps, dist_info=info,
@@ -416,7 +420,7 @@ def run(cfg: DictConfig) -> dict:
         "ood_interval": report["splits"]["ood"]["success_rate"],
         "init": init, "tactile": bool(cfg.tactile), "clearance": float(task.clearance),
         "start_offset_yz": float(task.start_offset_yz), "start_yaw": float(task.start_yaw),
-        "expert_noise": float(cfg.demos.expert_noise),
+        "expert_noise": float(cfg.demos.expert_noise), "precision": precision.as_dict(),
         "demos": {"path": str(root), "reused": reused, "episodes": len(ds.episodes), "samples": len(ds),
                   "collect_s": demo_s},
         "train": {"steps": result.steps, "wall_s": result.wall_s,

@@ -97,6 +97,7 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.spaces.delta import StateActionTransform
     from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.distributed import init_distributed, shutdown_distributed
+    from ttp_rl.train.precision import resolve_precision
     from ttp_rl.train.trainer import TrainingDiverged, train, warmup_cosine
 
     if cfg.threads:
@@ -108,6 +109,8 @@ def run(cfg: DictConfig) -> dict:
         torch.distributed.broadcast_object_list(obj, src=0)
         run_dir = Path(obj[0])
     run_dir.mkdir(parents=True, exist_ok=True)
+    precision = resolve_precision(cfg.train.bf16, device=info.device)
+    log.info("precision %s: %s", precision.name, precision.reason)
     torch.manual_seed(cfg.seed + info.rank)
     if cfg.deterministic:
         torch.use_deterministic_algorithms(True, warn_only=True)
@@ -156,8 +159,8 @@ def run(cfg: DictConfig) -> dict:
 
     def evaluate(step: int) -> dict:
         torch.manual_seed(cfg.eval.seed)  # under fork_rng: the same noise at every evaluation
-        # sampling in bf16 too where training uses it (2x faster here; the scores agree to 3 digits)
-        with torch.autocast(info.device.type, dtype=torch.bfloat16, enabled=bool(t.bf16)):
+        # sampling in training's precision (bf16 2x faster on AMX; the scores agree to 3 digits)
+        with precision.autocast():
             metrics = evaluate_pretraining(policy=policy, batches=val_loader,
                                            state_normalizer=norms["state"],
                                            action_normalizer=norms["action"], hands=hands,
@@ -212,7 +215,7 @@ def run(cfg: DictConfig) -> dict:
         result = train(
             model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
             batches=batches, total_steps=t.steps, dist_info=info, grad_clip=t.grad_clip,
-            autocast_dtype=torch.bfloat16 if t.bf16 else None, run_dir=run_dir,
+            autocast_dtype=precision.dtype, run_dir=run_dir,
             checkpoint_every=t.checkpoint_every, eval_every=t.eval_every, evaluate=evaluate,
             log_every=t.log_every, logger=logger, resume=cfg.resume,
             extra_tensors=lambda: extra,
@@ -235,6 +238,7 @@ def run(cfg: DictConfig) -> dict:
         "wall_s": time.perf_counter() - t0, "train_wall_s": result.wall_s,
         "resumed_from": result.resumed_from,
         "dataset": str(root), "train_samples": len(train_ds), "val_samples": len(val_ds),
+        "precision": precision.as_dict(),
         "last_train": result.history[-1] if result.history else None,
         "checks": {
             "mpjpe_ratio": final.get("mpjpe", float("nan")) / initial["mpjpe"] if initial else None,

@@ -61,7 +61,7 @@ train:
   weight_decay: 1.0e-5
   warmup_ratio: 0.05
   grad_clip: 1.0
-  bf16: true
+  bf16: auto           # auto | true | false, as in pretrain_bc.yaml (ttp_rl/train/precision.py)
   lambda_act: 1.0
   lambda_tac: 1.0
   log_every: 25

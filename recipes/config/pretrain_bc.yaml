@@ -48,7 +48,10 @@ train:
   weight_decay: 1.0e-5
   warmup_ratio: 0.05
   grad_clip: 1.0
-  bf16: true           # bf16 autocast (AMX on this CPU; ignored where bf16 is unsupported)
+  # auto: bf16 autocast where the hardware does bf16 natively (AMX / AVX512-BF16, a bf16 GPU),
+  # fp32 elsewhere (emulated bf16 is ~40x slower on AVX2-only CPUs); true | false force it
+  # (ttp_rl/train/precision.py). The choice and its reason go to the log and metrics.json.
+  bf16: auto
   compile: true        # torch.compile the model's training forward (~1.3x here; ~75 s to compile cold)
   lambda_act: 1.0
   lambda_tac: 1.0

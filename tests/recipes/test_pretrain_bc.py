@@ -30,14 +30,15 @@ def dataset(tmp_path_factory):
     return out
 
 
-def _env():
-    env = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE", MUJOCO_GL="egl")
+def _env(**extra):
+    env = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE", MUJOCO_GL="egl",
+               **extra)
     env["PYTHONPATH"] = str(ROOT)
     return env
 
 
-def _run(args, *, check=True, timeout=600):
-    proc = subprocess.run([sys.executable, str(RECIPE), *args], cwd=ROOT, env=_env(),
+def _run(args, *, check=True, timeout=600, env=None):
+    proc = subprocess.run([sys.executable, str(RECIPE), *args], cwd=ROOT, env=_env(**(env or {})),
                           capture_output=True, text=True, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
@@ -62,8 +63,27 @@ def test_short_run_writes_metrics_and_checkpoint(dataset, tmp_path):
                   "tactile_error_last_reading", "tactile_error_one_sample"):
             assert isinstance(metrics[split][k], float) and metrics[split][k] >= 0.0, (split, k)
     assert metrics["steps"] == 3 and metrics["wall_s"] > 0
+    # train.bf16=auto: bf16 autocast exactly where this machine does bf16 natively
+    from ttp_rl.train.precision import resolve_precision
+
+    here = resolve_precision("auto")
+    assert metrics["precision"]["requested"] == "auto"
+    assert metrics["precision"]["precision"] == here.name
+    assert metrics["precision"]["native_bf16"] is here.native_bf16
     assert (run_dir / "checkpoints" / "step_00000003" / "model.safetensors").exists()
     assert (run_dir / "logs").exists()
+
+
+def test_auto_precision_is_fp32_without_native_bf16(dataset, tmp_path):
+    """The answer "no native bf16" forced (as on an AVX2-only CPU): auto trains and validates in
+    fp32, says so in the log and in metrics.json."""
+    run_dir = tmp_path / "run"
+    proc = _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=1",
+                 "train.checkpoint_every=0", *SMALL], env={"TTP_RL_NATIVE_BF16": "0"})
+    p = json.loads((run_dir / "metrics.json").read_text())["precision"]
+    assert p["precision"] == "fp32" and p["requested"] == "auto" and p["native_bf16"] is False
+    assert "TTP_RL_NATIVE_BF16=0" in p["reason"] and p["capability"] and p["cpu"]
+    assert "precision fp32" in proc.stdout + proc.stderr
 
 
 @pytest.mark.slow
