@@ -17,12 +17,15 @@ checkpoints (safetensors + JSON) and Hydra's config.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
 import sys
 import time
 from pathlib import Path
+
+_T_START = time.perf_counter()  # the run's wall clock starts here, before the heavy imports
 
 # Spinning OpenMP threads fight each other on a shared 2-core CPU: let idle threads sleep. Must be
 # set before torch is imported.
@@ -36,6 +39,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _config_check import check_overrides  # noqa: E402
 
 log = logging.getLogger("pretrain_bc")
+#: at most this share of train.time_budget_s goes to validation; a slower machine validates on
+#: fewer of the eval.batches (the same first batches at every evaluation, so still paired)
+EVAL_SHARE = 0.25
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 MOTION_KEYS = ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_error",
                "tactile_error_last_reading")
@@ -63,7 +69,8 @@ def _model_config(cfg: DictConfig):
     from ttp_rl.modules import get_config
 
     m = cfg.model
-    sizes = {k: m[k] for k in ("width", "expert_width", "depth") if m[k] is not None}
+    sizes = {k: m[k] for k in ("width", "expert_width", "depth", "patch_size")
+             if m.get(k) is not None}
     # a checkpoint written before tactile_residual existed trained the paper's absolute form
     return get_config(m.preset, **sizes, mpg=m.mpg, tactile_expert=m.tactile_expert,
                       tactile_residual=m.get("tactile_residual", False),
@@ -84,6 +91,65 @@ def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
     return "\n".join(rows)
 
 
+def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision, info, run_dir,
+               latest_checkpoint, load_checkpoint):
+    """``train.steps``, or fewer where they would overrun ``train.time_budget_s`` here: one
+    training step and one validation sampling call are timed (no optimiser step, the RNG
+    restored, so the run is the same as without the probe). A resumed run keeps its steps."""
+    from ttp_rl.train.budget import StepBudget, fit_steps, probe_seconds
+    from ttp_rl.train.trainer import LossForward
+
+    t, e = cfg.train, cfg.eval
+    latest = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
+    if latest is not None:  # the schedule was built for the original steps: keep them
+        saved = load_checkpoint(latest).state.get("extra_state", {}).get("budget")
+        if saved is not None:
+            log.info("steps: %d, as the run being resumed was sized", saved["steps"])
+            return StepBudget(**saved)
+    if t.time_budget_s is None or latest is not None:
+        return fit_steps(max_steps=t.steps, budget_s=None, elapsed_s=0.0, step_s=0.0, eval_s=0.0)
+    budget = None
+    if info.is_main:
+        forward = LossForward(loss)
+        train_batch = next(iter(batches(0))).to(info.device)
+        val_batch = next(iter(val_loader)).to(info.device)
+
+        def train_step():
+            with precision.autocast():
+                total, _ = forward(train_batch)
+            total.backward()
+            policy.zero_grad(set_to_none=True)
+
+        def sample():
+            with torch.no_grad(), precision.autocast():
+                policy(val_batch.clone(False))
+
+        # warm-up: the compiled forward compiles here (once: training reuses it)
+        step_s = probe_seconds(train_step, warmup=1, repeats=2)
+        policy.eval()
+        sample_s = probe_seconds(sample, warmup=0, repeats=1)
+        policy.train()
+        n_evals = 2 + ((t.steps - 1) // t.eval_every if t.eval_every else 0)
+        per_batch_s = n_evals * e.num_samples * sample_s  # one validation batch, every evaluation
+        eval_batches = min(e.batches, len(val_loader))
+        note = ""
+        n = max(1, int(EVAL_SHARE * t.time_budget_s // per_batch_s))
+        if n < eval_batches:  # a slow machine
+            note = (f"; validation on {n} of {eval_batches} batches (all {eval_batches} would take "
+                    f"{eval_batches * per_batch_s:.0f} s, over {EVAL_SHARE:.0%} of the budget)")
+            eval_batches = n
+        budget = fit_steps(max_steps=t.steps, budget_s=float(t.time_budget_s),
+                           elapsed_s=time.perf_counter() - _T_START, step_s=step_s,
+                           eval_s=eval_batches * per_batch_s)
+        budget = dataclasses.replace(budget, eval_batches=eval_batches, reason=budget.reason + note)
+        log.info("steps: %s", budget.reason)
+    if info.distributed:
+        obj = [budget]
+        torch.distributed.broadcast_object_list(obj, src=0)
+        budget = obj[0]
+    return budget
+
+
 def run(cfg: DictConfig) -> dict:
     """Pre-train from a composed config; returns the metrics.json content."""
     t0 = time.perf_counter()
@@ -96,6 +162,7 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
     from ttp_rl.spaces.delta import StateActionTransform
     from ttp_rl.train.data_order import ResumableBatchOrder
+    from ttp_rl.train.checkpoint import latest_checkpoint, load_checkpoint
     from ttp_rl.train.distributed import init_distributed, shutdown_distributed
     from ttp_rl.train.precision import resolve_precision
     from ttp_rl.train.trainer import TrainingDiverged, train, warmup_cosine
@@ -145,7 +212,6 @@ def run(cfg: DictConfig) -> dict:
     # fused AdamW: one kernel per step (3.6x faster than the loop version on this CPU)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay,
                                   fused=True)
-    scheduler = warmup_cosine(optimizer, total_steps=t.steps, warmup_ratio=t.warmup_ratio)
     hands = {side: make_hand_model(side, mano_dir=cfg.hand.mano_dir).to(info.device)
              for side in ("right", "left")}
     val_loader = make_dataloader(val_ds, batch_size=cfg.eval.batch_size, shuffle=False,
@@ -164,7 +230,7 @@ def run(cfg: DictConfig) -> dict:
             metrics = evaluate_pretraining(policy=policy, batches=val_loader,
                                            state_normalizer=norms["state"],
                                            action_normalizer=norms["action"], hands=hands,
-                                           max_batches=cfg.eval.batches,
+                                           max_batches=sized.eval_batches or cfg.eval.batches,
                                            delta_actions=d.delta_actions,
                                            num_samples=cfg.eval.num_samples)
         if rerun_log is not None:  # the first validation batch's predictions, on the hands
@@ -194,6 +260,9 @@ def run(cfg: DictConfig) -> dict:
                                            num_workers=d.num_workers,
                                            generator=torch.Generator().manual_seed(cfg.seed))
 
+    sized = _fit_steps(cfg, policy=policy, loss=loss, batches=batches, val_loader=val_loader,
+                       precision=precision, info=info, run_dir=run_dir,
+                       latest_checkpoint=latest_checkpoint, load_checkpoint=load_checkpoint)
     saved_model = OmegaConf.to_container(cfg.model, resolve=True)
 
     def check_compatible(saved: dict) -> None:
@@ -211,15 +280,17 @@ def run(cfg: DictConfig) -> dict:
         logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
     extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
     extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
+    scheduler = warmup_cosine(optimizer, total_steps=sized.steps, warmup_ratio=t.warmup_ratio)
     try:
         result = train(
             model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
-            batches=batches, total_steps=t.steps, dist_info=info, grad_clip=t.grad_clip,
+            batches=batches, total_steps=sized.steps, dist_info=info, grad_clip=t.grad_clip,
             autocast_dtype=precision.dtype, run_dir=run_dir,
             checkpoint_every=t.checkpoint_every, eval_every=t.eval_every, evaluate=evaluate,
             log_every=t.log_every, logger=logger, resume=cfg.resume,
             extra_tensors=lambda: extra,
-            extra_state={"model": saved_model, "config": OmegaConf.to_container(cfg, resolve=True)},
+            extra_state={"model": saved_model, "config": OmegaConf.to_container(cfg, resolve=True),
+                         "budget": sized.as_dict()},
             check_compatible=check_compatible, find_unused_parameters=t.find_unused_parameters,
         )
     except TrainingDiverged as e:
@@ -232,10 +303,11 @@ def run(cfg: DictConfig) -> dict:
         return {}
     evals = {e["step"]: e for e in result.evals}
     initial = {k: v for k, v in evals.get(0, {}).items() if k != "step"}
-    final = {k: v for k, v in evals.get(t.steps, {}).items() if k != "step"}
+    final = {k: v for k, v in evals.get(sized.steps, {}).items() if k != "step"}
     metrics = {
         "initial": initial, "final": final, "steps": result.steps,
-        "wall_s": time.perf_counter() - t0, "train_wall_s": result.wall_s,
+        "wall_s": time.perf_counter() - t0, "process_wall_s": time.perf_counter() - _T_START,
+        "train_wall_s": result.wall_s, "budget": sized.as_dict(),
         "resumed_from": result.resumed_from,
         "dataset": str(root), "train_samples": len(train_ds), "val_samples": len(val_ds),
         "precision": precision.as_dict(),

@@ -12,6 +12,7 @@ model:
   width: null          # override the preset's understanding width (null: the preset's)
   expert_width: null   # override the experts' width
   depth: null          # override the number of layers
+  patch_size: null     # override the image patch size (null: the preset's)
   mpg: true            # false: the paper's "w/o MPG" ablation
   tactile_expert: true # false: the paper's "w/o tac-pred" ablation
   # true: the tactile flow predicts the change from the last reading (like delta_actions for the
@@ -39,7 +40,13 @@ hand:
   mano_dir: null       # folder with MANO_RIGHT.pkl / MANO_LEFT.pkl; null: the stand-in hand
 
 train:
-  steps: 600          # the default run: 7.7 and 9.2 min on two fresh clones here (800 steps: 11.5)
+  steps: 600           # at most; fewer where they would overrun time_budget_s on this machine
+  # Wall-clock budget of the whole run (s, from the process start): a short probe times one
+  # training step and one validation sample, and a machine too slow for `steps` takes fewer (a
+  # multiple of 50), and validates on fewer of eval.batches where validation would take over a
+  # quarter of the budget; logged with the measured figures and written to metrics.json
+  # ("budget"). A resumed run keeps its steps. null: always `steps` and eval.batches.
+  time_budget_s: 570
   batch_size: 16
   # The paper's 1e-4 is for fine-tuning a pre-initialised 2B VLM for 150k steps; the tiny model,
   # trained from scratch in a few hundred CPU steps, learns far too slowly with it (measured at

@@ -86,6 +86,20 @@ def test_auto_precision_is_fp32_without_native_bf16(dataset, tmp_path):
     assert "precision fp32" in proc.stdout + proc.stderr
 
 
+def test_time_budget_sizes_the_steps(dataset, tmp_path):
+    """A budget the configured steps cannot fit: the probe's measured figures pick fewer (the
+    minimum 50 here), logged and in metrics.json; the schedule and the final score use them."""
+    run_dir = tmp_path / "run"
+    proc = _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=60",
+                 "train.time_budget_s=1", "train.checkpoint_every=0", *SMALL])
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    b = metrics["budget"]
+    assert metrics["steps"] == b["steps"] == 50 and b["requested_steps"] == 60
+    assert b["budget_s"] == 1 and b["step_s"] > 0 and b["eval_s"] > 0
+    assert "50 steps instead" in b["reason"] and "steps: 60 steps at" in proc.stdout + proc.stderr
+    assert metrics["final"]["mpjpe"] > 0  # the final validation ran at the sized last step
+
+
 @pytest.mark.slow
 def test_compiled_training_forward(dataset, tmp_path):
     """The default train.compile=true: the compiled forward trains, and the checkpoint keeps the

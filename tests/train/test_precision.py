@@ -20,6 +20,7 @@ def test_auto_follows_the_cpus_bf16_features(monkeypatch, amx, avx512_bf16, nati
     info = {"cpu": "Test CPU", "capability": "AVX2", "amx_bf16": amx, "avx512_bf16": avx512_bf16,
             "threads": 2}
     monkeypatch.setattr(P, "cpu_info", lambda: dict(info))
+    monkeypatch.setattr(P, "_onednn_bf16", lambda: True)
     assert native_bf16("cpu")[0] is native
     p = resolve_precision("auto", device="cpu")
     assert p.dtype == (torch.bfloat16 if native else None)
@@ -71,3 +72,15 @@ def test_cpu_info_names_the_machine():
     assert info["cpu"] and info["capability"] == torch.backends.cpu.get_cpu_capability()
     assert isinstance(info["amx_bf16"], bool) and isinstance(info["avx512_bf16"], bool)
     assert info["threads"] == torch.get_num_threads()
+
+
+def test_a_capped_onednn_is_not_native(monkeypatch):
+    """The CPU has AVX512-BF16 but oneDNN may not use it (ONEDNN_MAX_CPU_ISA=AVX2): emulated."""
+    _no_env(monkeypatch)
+    monkeypatch.setattr(P, "cpu_info", lambda: {"cpu": "Test CPU", "capability": "AVX512",
+                                                "amx_bf16": False, "avx512_bf16": True,
+                                                "threads": 2})
+    monkeypatch.setattr(P, "_onednn_bf16", lambda: False)
+    native, why = native_bf16("cpu")
+    assert not native and "oneDNN" in why
+    assert resolve_precision("auto").dtype is None

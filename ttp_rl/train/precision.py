@@ -7,7 +7,8 @@ AVX2 only, torch *accepts* bf16 autocast but emulates it, about 40x slower than 
 may not be "bf16 where accepted"; it is chosen from what the hardware does natively:
 
 - CUDA: ``torch.cuda.is_bf16_supported(including_emulation=False)``;
-- CPU: AMX-BF16 or AVX512-BF16 (torch's own CPU feature checks, else ``/proc/cpuinfo``).
+- CPU: AMX-BF16 or AVX512-BF16 (``/proc/cpuinfo``, else torch's own CPU feature checks), and
+  oneDNN willing to use it (``ONEDNN_MAX_CPU_ISA`` can cap it).
 
 :func:`resolve_precision` turns a request (``"auto"`` | ``True`` | ``False``, as a recipe's
 ``train.bf16``) into a :class:`Precision` that carries the choice and why; recipes log it and
@@ -56,6 +57,14 @@ def _torch_cpu_check(name: str) -> bool | None:
         return None
 
 
+def _onednn_bf16() -> bool:
+    """oneDNN's own answer (it honours ``ONEDNN_MAX_CPU_ISA``); True where it cannot be asked."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except Exception:  # noqa: BLE001 - a build without oneDNN: the CPU flags decide
+        return True
+
+
 def _cpu_model_name() -> str:
     try:
         with open("/proc/cpuinfo") as f:
@@ -100,12 +109,14 @@ def native_bf16(device: torch.device | str = "cpu") -> tuple[bool, str]:
     if device.type != "cpu":
         return False, f"device {device.type!r}: bf16 support unknown, fp32 chosen"
     info = cpu_info()
-    if info["amx_bf16"]:
-        return True, f"{info['cpu']}: AMX-BF16"
-    if info["avx512_bf16"]:
-        return True, f"{info['cpu']}: AVX512-BF16"
-    return False, (f"{info['cpu']} (capability {info['capability']}): no AMX-BF16 or AVX512-BF16, "
-                   "bf16 would be emulated")
+    feature = "AMX-BF16" if info["amx_bf16"] else "AVX512-BF16" if info["avx512_bf16"] else None
+    if feature is None:
+        return False, (f"{info['cpu']} (capability {info['capability']}): no AMX-BF16 or "
+                       "AVX512-BF16, bf16 would be emulated")
+    if not _onednn_bf16():  # e.g. ONEDNN_MAX_CPU_ISA=AVX2 keeps oneDNN off the bf16 units
+        return False, (f"{info['cpu']}: {feature}, but oneDNN does not use it here (its ISA is "
+                       "capped), bf16 would be emulated")
+    return True, f"{info['cpu']}: {feature}"
 
 
 def measure_bf16_slowdown(*, size: int = 256, repeats: int = 3) -> float:
