@@ -161,8 +161,8 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.modules import make_ttp_policy
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
     from ttp_rl.spaces.delta import StateActionTransform
-    from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.checkpoint import latest_checkpoint, load_checkpoint
+    from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.distributed import init_distributed, shutdown_distributed
     from ttp_rl.train.precision import resolve_precision
     from ttp_rl.train.trainer import TrainingDiverged, train, warmup_cosine
