@@ -74,16 +74,18 @@ def test_short_run_writes_metrics_and_checkpoint(dataset, tmp_path):
     assert (run_dir / "logs").exists()
 
 
-def test_auto_precision_is_fp32_without_native_bf16(dataset, tmp_path):
-    """The answer "no native bf16" forced (as on an AVX2-only CPU): auto trains and validates in
-    fp32, says so in the log and in metrics.json."""
+@pytest.mark.parametrize(("native", "expected"), [("0", "fp32"), ("1", "bf16")])
+def test_auto_precision_follows_native_bf16(dataset, tmp_path, native, expected):
+    """The hardware answer forced both ways: without native bf16 (as on an AVX2-only CPU) auto
+    trains and validates in fp32, with it in bf16; the log and metrics.json say which and why."""
     run_dir = tmp_path / "run"
     proc = _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=1",
-                 "train.checkpoint_every=0", *SMALL], env={"TTP_RL_NATIVE_BF16": "0"})
+                 "train.checkpoint_every=0", *SMALL], env={"TTP_RL_NATIVE_BF16": native})
     p = json.loads((run_dir / "metrics.json").read_text())["precision"]
-    assert p["precision"] == "fp32" and p["requested"] == "auto" and p["native_bf16"] is False
-    assert "TTP_RL_NATIVE_BF16=0" in p["reason"] and p["capability"] and p["cpu"]
-    assert "precision fp32" in proc.stdout + proc.stderr
+    assert p["precision"] == expected and p["requested"] == "auto"
+    assert p["native_bf16"] is (native == "1")
+    assert f"TTP_RL_NATIVE_BF16={native}" in p["reason"] and p["capability"] and p["cpu"]
+    assert f"precision {expected}" in proc.stdout + proc.stderr
 
 
 def test_time_budget_sizes_the_steps(dataset, tmp_path):
