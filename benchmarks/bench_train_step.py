@@ -124,8 +124,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     steps = args.steps or (4 if args.quick else 12)
+    native = native_bf16("cpu")[0]
     if args.dtypes == "auto":
-        names = ["float32"] + (["bfloat16"] if native_bf16("cpu")[0] else [])
+        names = ["float32"] + (["bfloat16"] if native else [])
     else:
         names = [n.strip() for n in args.dtypes.split(",")]
         bad = [n for n in names if n not in ("float32", "bfloat16")]
@@ -167,7 +168,7 @@ def main() -> None:
         "bf16_speedup": (round(records["bfloat16"]["samples_per_s"]
                                / records["float32"]["samples_per_s"], 3)
                          if {"bfloat16", "float32"} <= records.keys() else None),
-        "native_bf16": native_bf16("cpu")[0], "machine": cpu_info(),
+        "native_bf16": native, "machine": cpu_info(),
     }
     print(json.dumps(summary))
 

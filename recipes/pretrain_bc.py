@@ -91,18 +91,18 @@ def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
     return "\n".join(rows)
 
 
-def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision, info, run_dir,
-               latest_checkpoint, load_checkpoint):
+def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision, info, run_dir):
     """``train.steps``, or fewer where they would overrun ``train.time_budget_s`` here: one
     training step and one validation sampling call are timed (no optimiser step, the RNG
     restored, so the run is the same as without the probe). A resumed run keeps its steps."""
     from ttp_rl.train.budget import StepBudget, fit_steps, probe_seconds
+    from ttp_rl.train.checkpoint import checkpoint_state, latest_checkpoint
     from ttp_rl.train.trainer import LossForward
 
     t, e = cfg.train, cfg.eval
     latest = latest_checkpoint(run_dir / "checkpoints") if cfg.resume else None
     if latest is not None:  # the schedule was built for the original steps: keep them
-        saved = load_checkpoint(latest).state.get("extra_state", {}).get("budget")
+        saved = checkpoint_state(latest).get("extra_state", {}).get("budget")
         if saved is not None:
             log.info("steps: %d, as the run being resumed was sized", saved["steps"])
             return StepBudget(**saved)
@@ -161,7 +161,6 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.modules import make_ttp_policy
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
     from ttp_rl.spaces.delta import StateActionTransform
-    from ttp_rl.train.checkpoint import latest_checkpoint, load_checkpoint
     from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.distributed import init_distributed, shutdown_distributed
     from ttp_rl.train.precision import resolve_precision
@@ -261,8 +260,7 @@ def run(cfg: DictConfig) -> dict:
                                            generator=torch.Generator().manual_seed(cfg.seed))
 
     sized = _fit_steps(cfg, policy=policy, loss=loss, batches=batches, val_loader=val_loader,
-                       precision=precision, info=info, run_dir=run_dir,
-                       latest_checkpoint=latest_checkpoint, load_checkpoint=load_checkpoint)
+                       precision=precision, info=info, run_dir=run_dir)
     saved_model = OmegaConf.to_container(cfg.model, resolve=True)
 
     def check_compatible(saved: dict) -> None:

@@ -35,6 +35,7 @@ __all__ = [
     "Checkpoint",
     "save_checkpoint",
     "load_checkpoint",
+    "checkpoint_state",
     "latest_checkpoint",
     "optimizer_state_to_flat",
     "optimizer_state_from_flat",
@@ -221,9 +222,8 @@ def latest_checkpoint(root: str | os.PathLike) -> Path | None:
     return path
 
 
-def load_checkpoint(path: str | os.PathLike, *, restore_rng: bool = False) -> Checkpoint:
-    """Read a checkpoint directory (or a root holding ``latest``) without unpickling anything."""
-    path = Path(path)
+def _read_meta(path: Path) -> tuple[Path, dict[str, Any]]:
+    """A checkpoint directory (or a root holding ``latest``) and its checked ``state.json``."""
     if (path / _LATEST).exists():
         path = latest_checkpoint(path)  # type: ignore[assignment]
     state_file = path / "state.json"
@@ -235,6 +235,19 @@ def load_checkpoint(path: str | os.PathLike, *, restore_rng: bool = False) -> Ch
         raise CheckpointError(f"{state_file}: unreadable JSON ({e})") from e
     if meta.get("format") != "ttp_rl-checkpoint-v1":
         raise CheckpointError(f"{state_file}: unknown format {meta.get('format')!r}")
+    return path, meta
+
+
+def checkpoint_state(path: str | os.PathLike) -> dict[str, Any]:
+    """The JSON ``state`` a checkpoint was saved with (``extra_state``, evals, ...), without
+    reading its tensors."""
+    return _read_meta(Path(path))[1].get("state", {})
+
+
+def load_checkpoint(path: str | os.PathLike, *, restore_rng: bool = False) -> Checkpoint:
+    """Read a checkpoint directory (or a root holding ``latest``) without unpickling anything."""
+    path, meta = _read_meta(Path(path))
+    state_file = path / "state.json"
     try:
         model = load_file(str(path / "model.safetensors"))
         extra = load_file(str(path / "extra.safetensors"))

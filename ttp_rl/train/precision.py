@@ -21,6 +21,7 @@ with it on any machine).
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import platform
@@ -38,15 +39,22 @@ log = logging.getLogger(__name__)
 ENV_OVERRIDE = "TTP_RL_NATIVE_BF16"
 
 
-def _cpu_flags() -> set[str]:
+@functools.cache
+def _proc_cpuinfo() -> tuple[str | None, frozenset[str]]:
+    """The first CPU's model name and flags from ``/proc/cpuinfo`` (``None`` / empty elsewhere)."""
+    name, flags = None, frozenset()
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith("flags"):
-                    return set(line.split(":", 1)[1].split())
+                if name is None and line.startswith("model name"):
+                    name = line.split(":", 1)[1].strip()
+                elif not flags and line.startswith("flags"):
+                    flags = frozenset(line.split(":", 1)[1].split())
+                if name is not None and flags:
+                    break
     except OSError:
         pass
-    return set()
+    return name, flags
 
 
 def _torch_cpu_check(name: str) -> bool | None:
@@ -65,28 +73,20 @@ def _onednn_bf16() -> bool:
         return True
 
 
-def _cpu_model_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def cpu_info() -> dict[str, Any]:
     """The CPU this process runs on, as benchmarks and ``metrics.json`` record it: its model name,
     torch's vector capability (``AVX2`` | ``AVX512`` | ...), the bf16 features and torch's threads."""
-    flags = _cpu_flags()
-    amx = _torch_cpu_check("_is_amx_tile_supported")
-    avx512_bf16 = _torch_cpu_check("_is_avx512_bf16_supported")
+    name, flags = _proc_cpuinfo()
+    if flags:
+        amx, avx512_bf16 = "amx_bf16" in flags, "avx512_bf16" in flags
+    else:  # no /proc/cpuinfo: torch's own checks
+        amx = bool(_torch_cpu_check("_is_amx_tile_supported"))
+        avx512_bf16 = bool(_torch_cpu_check("_is_avx512_bf16_supported"))
     return {
-        "cpu": _cpu_model_name(),
+        "cpu": name or platform.processor() or platform.machine(),
         "capability": torch.backends.cpu.get_cpu_capability(),
-        "amx_bf16": ("amx_bf16" in flags) if flags else bool(amx),
-        "avx512_bf16": ("avx512_bf16" in flags) if flags else bool(avx512_bf16),
+        "amx_bf16": amx,
+        "avx512_bf16": avx512_bf16,
         "threads": torch.get_num_threads(),
     }
 
