@@ -122,8 +122,8 @@ def bench_tactile(env, steps: int, seed: int) -> dict:
         core_targets.append((ms, "evaluate_unbatched"))
     core = _Group(core_targets)
     reset = _Group([(ms, "reset")])
-    capture = _Group([(ms.tactile, "capture")])  # runs inside _step_action
-    projector = _Group([(env.projector, "forward")])
+    capture = _Group([(ms.tactile_sensors, "capture")])  # runs inside _step_action
+    projector = _Group([(proj, "forward") for proj in env.projectors.values()])
     resets = 0
     t, c = time.perf_counter(), time.thread_time()
     for a in actions:

@@ -115,6 +115,7 @@ __all__ = [
     "TACTILE_VELOCITY_KEY",
     "TACTILE_SAMPLE_KEY",
     "TACTILE_NATIVE_KEY",
+    "tactile_native_key",
     "ENV_INFO_KEY",
     "SUCCESS_KEY",
     "ACTION_CLIPPED_KEY",
@@ -187,9 +188,17 @@ TACTILE_SAMPLE_KEY: NestedKey = (VLA_TACTILE_KEY, "sample")
 
 
 # -- Environments (ttp_rl.envs) ---------------------------------------------------------------
-#: float ``[*B, P, H, W]``: the embodiment's native tactile reading (e.g. gel-pad indentation in
-#: m for "gripper_gel_pad"), before projection into the unified 351 taxels.
+#: Root of the sensors' native tactile readings, one entry per sensor uid, each in its own
+#: shape, before projection into the unified 351 taxels (:func:`tactile_native_key`).
 TACTILE_NATIVE_KEY: NestedKey = (OBSERVATION_KEY, "tactile_native")
+
+
+def tactile_native_key(uid: str) -> NestedKey:
+    """Key of sensor ``uid``'s native reading: e.g. ``"gel_pads"`` (gel-pad indentation, m)
+    float ``[*B, P, H, W]``; ``"inspire_right"`` (cell pressures, raw counts) ``[*B, 1062]``."""
+    return (*TACTILE_NATIVE_KEY, uid)
+
+
 #: Root of an env's per-step diagnostics (task metrics, contact forces, fault flags).
 ENV_INFO_KEY: NestedKey = "info"
 #: bool ``[*B]``: the task's success test holds at this step.

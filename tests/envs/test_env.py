@@ -7,6 +7,8 @@ from torchrl.envs.utils import check_env_specs
 
 from ttp_rl import keys
 
+GEL = keys.tactile_native_key("gel_pads")  # the gel pads' native reading
+
 pytestmark = pytest.mark.sim
 
 
@@ -35,7 +37,7 @@ def test_keys_and_shapes(env):
     assert td[keys.STATE_KEY].shape == (keys.ACTION_DIM,)
     assert td[keys.STATE_MASK_KEY].sum() == env.embodiment.native_dim
     assert td[keys.TACTILE_KEY].shape == (keys.NUM_HANDS, keys.NUM_TAXELS)
-    assert td[keys.TACTILE_NATIVE_KEY].shape == (2, 16, 12)
+    assert td[GEL].shape == (2, 16, 12)
     assert td[keys.INSTRUCTION_KEY] == "insert the plug into the socket"
     assert int(td[keys.EMBODIMENT_KEY]) == 3  # franka_gripper
 
@@ -80,7 +82,7 @@ def test_reconfigure_on_reset_makes_an_episode_depend_on_its_seed_alone():
         td, policy, rows = env.reset(), PlugInExpert(seed=0), []
         for _ in range(steps):
             td = env.step(policy(td))["next"]
-            rows.append(torch.cat([td[keys.STATE_KEY], td[keys.TACTILE_NATIVE_KEY].flatten()]))
+            rows.append(torch.cat([td[keys.STATE_KEY], td[GEL].flatten()]))
         return torch.stack(rows)
 
     try:

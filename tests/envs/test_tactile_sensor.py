@@ -5,6 +5,8 @@ import torch
 
 from ttp_rl import keys
 
+GEL = keys.tactile_native_key("gel_pads")  # the gel pads' native reading
+
 pytestmark = pytest.mark.sim
 
 
@@ -34,7 +36,7 @@ def _hold(env, td, opening: float, steps: int):
 def test_zero_without_contact(env):
     env.set_seed(0)
     td = _hold(env, env.reset(), 1.0, 12)  # open: the plug drops away
-    assert not td[keys.TACTILE_NATIVE_KEY].any()
+    assert not td[GEL].any()
     assert not td[keys.TACTILE_KEY].any()
     assert float(td["info", "pad_force"].abs().max()) == 0.0
 
@@ -44,7 +46,7 @@ def test_reading_rises_with_grip_force(env):
     for opening in (0.3, 0.15, 0.0):  # finger targets 12, 6, 0 mm on a 15 mm half-width plug
         env.set_seed(0)
         td = _hold(env, env.reset(), opening, 6)
-        sums.append(float(td[keys.TACTILE_NATIVE_KEY].sum()))
+        sums.append(float(td[GEL].sum()))
         forces.append(float(td["info", "pad_force"][:, 0].sum()))
     assert forces[0] > 0.5
     assert forces[0] < forces[1] < forces[2]
@@ -73,7 +75,7 @@ def test_reading_lands_on_thumb_and_index_pads(env):
     assert right[thumb].sum() > 0 and right[index].sum() > 0
     assert not right[~(thumb | index)].any()
     # both pads squeeze the plug equally: the two fingers read alike
-    native = td[keys.TACTILE_NATIVE_KEY]
+    native = td[GEL]
     assert torch.allclose(native[0].sum(), native[1].sum(), rtol=0.05)
 
 
@@ -85,11 +87,11 @@ def test_held_grasp_reuses_the_patch_weights(env):
     sensor = env.base_env.ms_env.tactile
     cache = dict(sensor._box_weights.cache)
     assert cache  # both pads touch the plug's base
-    before = td[keys.TACTILE_NATIVE_KEY].clone()
+    before = td[GEL].clone()
     td = _hold(env, td, 0.0, 3)
     assert sensor._box_weights.cache.keys() == cache.keys()  # no new entries per step
     assert any(sensor._box_weights.cache[k][1] is w for k, (_, w) in cache.items())  # reused
-    assert torch.allclose(td[keys.TACTILE_NATIVE_KEY], before, rtol=0.05, atol=1e-6)
+    assert torch.allclose(td[GEL], before, rtol=0.05, atol=1e-6)
 
 
 def test_pad_frame_rotation_matches_the_link_matrices(env):

@@ -11,7 +11,8 @@ key                                 value
 ``("observation", "state_mask")``   bool ``[200]``
 ``("observation", "tactile")``      float ``[hands, 351]``: unified touch in [0, 1]
 ``("observation", "tactile_available")``  bool ``[hands]``
-``("observation", "tactile_native")``     float ``[P, H, W]``: the sensor's native reading
+``("observation", "tactile_native", uid)``  each sensor's native reading in its own shape
+                                    (gel pads ``[P, H, W]``, cell arrays ``[cells]``)
 ``("observation", "image")``        uint8 ``[V, 3, H, W]`` (``obs_mode="rgb"`` only)
 ``"language_instruction"``          str (the task's instruction)
 ``"embodiment_id"``                 long ``[]``
@@ -20,8 +21,13 @@ key                                 value
                                     ``action_nonfinite``, ``physics_unstable``
 ==================================  =============================================================
 
-The action is the ManiSkill controller's (``control_mode``); :class:`ttp_rl.envs.transforms.
-UnifiedActionTransform` puts the unified 200-dim action in front of it.
+The task's declaration (``task_spec`` on its ManiSkill class, :class:`~ttp_rl.envs.task_spec.
+TaskSpec`) gives the embodiment, the controller, the instruction and the sensors; the
+embodiment's :class:`~ttp_rl.envs.robot_io.RobotIO` reads the native state. Every sensor
+projects into its hand's row of the unified touch (two sensors on one hand: their elementwise
+maximum). The action is the ManiSkill controller's (``control_mode``);
+:class:`ttp_rl.envs.transforms.UnifiedActionTransform` puts the unified 200-dim action in front
+of it.
 
 Faults (never silent): an out-of-bounds action is clipped to the controller's limits and counted
 (``info.action_clipped`` / ``action_clip_count``); a non-finite action is not sent (the robot
@@ -90,13 +96,15 @@ class ManiSkillTactileEnv(EnvBase):
 
     Keyword Args:
         obs_mode: ``"state"`` (no rendering) or ``"rgb"`` (adds the camera images).
-        control_mode: the ManiSkill controller (``"pd_ee_pose"``: absolute tcp pose + gripper).
-        embodiment: name in :mod:`ttp_rl.spaces.embodiments` (``"franka_gripper"``).
-        instruction: language instruction (default: the task's ``instruction`` attribute).
+        control_mode: the ManiSkill controller (default: the task's, else ``"pd_ee_pose"``:
+            absolute tcp pose + gripper).
+        embodiment: name in :mod:`ttp_rl.spaces.embodiments` (default: the task's, else
+            ``"franka_gripper"``).
+        instruction: language instruction (default: the task's).
         max_episode_steps: episode length (default: the task's registered one).
         max_nonfinite_actions: consecutive non-finite actions that end the episode.
-        tactile_projector: module mapping the native reading to ``[351]`` (default: the
-            embodiment's from :func:`ttp_rl.spaces.tactile_robot.make_tactile_projector`).
+        tactile_projectors: sensor uid -> module mapping its native reading to ``[351]``
+            (default: :func:`ttp_rl.envs.sensors.make_projector` of each declared sensor).
         env_kwargs: extra keyword arguments of the ManiSkill task (e.g. ``clearance=1e-3``).
         seed: seeds the episodes until :meth:`set_seed` is called (every episode gets an
             explicit ManiSkill seed: an env built and seeded alike replays the same episodes).
@@ -119,12 +127,12 @@ class ManiSkillTactileEnv(EnvBase):
         env_id: str,
         *,
         obs_mode: str = "state",
-        control_mode: str = "pd_ee_pose",
-        embodiment: str = "franka_gripper",
+        control_mode: str | None = None,
+        embodiment: str | None = None,
         instruction: str | None = None,
         max_episode_steps: int | None = None,
         max_nonfinite_actions: int = 3,
-        tactile_projector: torch.nn.Module | None = None,
+        tactile_projectors: dict[str, torch.nn.Module] | None = None,
         env_kwargs: dict | None = None,
         seed: int = 0,
         reconfigure_on_reset: bool = False,
@@ -137,9 +145,16 @@ class ManiSkillTactileEnv(EnvBase):
 
         task_module(env_id)  # registers it; ensures Vulkan and the asset settings
         import gymnasium as gym
+        from mani_skill.utils.registration import REGISTERED_ENVS
 
+        from ttp_rl.envs.robot_io import make_robot_io
         from ttp_rl.spaces.embodiments import embodiment_id, get_embodiment
 
+        registered = REGISTERED_ENVS.get(env_id)
+        spec = getattr(registered.cls, "task_spec", None) if registered is not None else None
+        self.task_spec = spec
+        control_mode = control_mode or (spec.control_mode if spec else "pd_ee_pose")
+        embodiment = embodiment or (spec.embodiment if spec else "franka_gripper")
         self.env_id, self.obs_mode, self.control_mode = env_id, obs_mode, control_mode
         kwargs = dict(env_kwargs or {})
         try:
@@ -156,38 +171,34 @@ class ManiSkillTactileEnv(EnvBase):
         except gym.error.Error as err:
             raise ValueError(f"cannot make ManiSkill env {env_id!r}: {err}") from err
         self.ms_env = self._gym.unwrapped
-        from mani_skill.utils.registration import REGISTERED_ENVS
-
-        registered = (
-            REGISTERED_ENVS[env_id].max_episode_steps if env_id in REGISTERED_ENVS else None
-        )
-        self.max_episode_steps = int(max_episode_steps or registered or 200)
+        registered_steps = registered.max_episode_steps if registered is not None else None
+        self.max_episode_steps = int(max_episode_steps or registered_steps or 200)
         self.max_nonfinite_actions = int(max_nonfinite_actions)
         self.embodiment = get_embodiment(embodiment)
         self._embodiment_id = embodiment_id(embodiment)
         self._embodiment_tensor = torch.tensor(self._embodiment_id)
-        self.instruction = instruction or getattr(self.ms_env, "instruction", env_id)
+        self.robot_io = make_robot_io(embodiment, self.ms_env.agent.uid)
+        self.instruction = instruction or (spec.instruction if spec else env_id)
         # one immutable NonTensorData shared by every step's output (building one costs ~0.1 ms)
         self._instruction_data = NonTensorData(
             self.instruction, batch_size=EMPTY, device=self.device
         )
-        hands = self.embodiment.tactile_hands
-        self._hand = keys.HAND_NAMES.index(hands[0]) if hands else None
-        if tactile_projector is None and self.sensor is not None:
-            from ttp_rl.spaces.tactile_robot import make_tactile_projector
+        suite = self.sensors
+        specs = () if suite is None else suite.specs
+        projectors = dict(tactile_projectors or {})
+        if suite is not None:
+            from ttp_rl.envs.sensors import make_projector
 
-            # the env checks the reading is finite and the field model keeps it in
-            # [0, saturation]: the projector's own (host-syncing) checks would repeat that
-            tactile_projector = make_tactile_projector(
-                self.embodiment.tactile_sensor,
-                pad_shape=tuple(self.sensor.config.grid),
-                validate=False,
-            )
-        self.projector = tactile_projector
+            for sensor_spec, sensor in zip(specs, suite, strict=True):
+                if sensor_spec.uid not in projectors:
+                    projectors[sensor_spec.uid] = make_projector(sensor_spec, sensor)
+        self.projectors = projectors
+        # per sensor: (uid, its projector, its hand's row of the unified touch)
+        self._taps = [(sp.uid, projectors[sp.uid], keys.HAND_NAMES.index(sp.hand)) for sp in specs]
+        self._shared_hand = len({tap[2] for tap in self._taps}) < len(self._taps)
         self._state_mask = self.embodiment.state_mask()
-        self._available = self.embodiment.tactile_available() & torch.tensor(
-            [self.sensor is not None] * keys.NUM_HANDS
-        )
+        sensed = [any(sp.hand == h for sp in specs) for h in keys.HAND_NAMES]
+        self._available = self.embodiment.tactile_available() & torch.tensor(sensed)
         self._unified_index = self.embodiment.unified_index().numpy()  # [native_dim]
         space = self.ms_env.single_action_space
         self._low = torch.as_tensor(space.low, dtype=torch.float32)
@@ -202,22 +213,24 @@ class ManiSkillTactileEnv(EnvBase):
         self._make_specs()
 
     @property
-    def sensor(self):
-        """The task's tactile sensor (rebuilt by ManiSkill when the scene is reconfigured)."""
-        return getattr(self.ms_env, "tactile", None)
+    def sensors(self):
+        """The task's :class:`~ttp_rl.envs.sensors.TactileSensors` (rebuilt by ManiSkill when
+        the scene is reconfigured), or None for a task without touch."""
+        return getattr(self.ms_env, "tactile_sensors", None)
 
     # -- specs -----------------------------------------------------------------------------------
     def _make_specs(self) -> None:
         td = self._reset(None)
-        saturation = None if self.sensor is None else self.sensor.model.saturation
-        specs = output_specs(td, self.obs_mode, saturation, self.instruction, self._low, self._high)
+        tops = {s.uid: float(s.model.saturation) for s in (self.sensors or ())}
+        specs = output_specs(td, self.obs_mode, tops, self.instruction, self._low, self._high)
         self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = specs
 
     # -- observation -------------------------------------------------------------------------------
     def native_state(self) -> torch.Tensor:
-        """The embodiment's native state ``[native_dim]``: arm joints, tcp pose in the robot
-        root frame (position, axis-angle), gripper opening in [0, 1]."""
-        return torch.from_numpy(self._ep.native_vec().astype(np.float32))  # [14]
+        """The embodiment's native state ``[native_dim]`` (float32; its layout is the
+        embodiment's, e.g. ``franka_gripper``: arm joints, tcp pose in the robot root frame
+        (position, axis-angle), gripper opening in [0, 1])."""
+        return torch.tensor(self.robot_io.native_list(), dtype=torch.float32)  # [native_dim]
 
     def _observe(self, info: dict) -> tuple[TensorDictBase, bool]:
         """The ``"observation"`` entries and whether the simulator state is finite.
@@ -227,7 +240,7 @@ class ManiSkillTactileEnv(EnvBase):
         vector.
         """
         ep = self._ep
-        vec = ep.native_list()  # [14] Python floats
+        vec = self.robot_io.native_list()  # [native_dim] Python floats
         finite = all(map(math.isfinite, vec))
         if finite:
             state_np = np.zeros(keys.ACTION_DIM, np.float32)
@@ -236,27 +249,32 @@ class ManiSkillTactileEnv(EnvBase):
         else:
             state = ep.last_state
         obs = {STATE: state, STATE_MASK: self._state_mask, AVAILABLE: self._available}
-        sensor = self.sensor
         tactile = np.zeros((keys.NUM_HANDS, keys.NUM_TAXELS), np.float32)  # [hands, 351]
-        if sensor is not None:
-            field_np = sensor.field_np[0]  # [P, H, W], the memory of sensor.field[0]
-            # one reduction for both checks where it decides them: a finite sum has no NaN / inf
-            # terms, and a non-zero one has a non-zero term (else each is checked entry by entry)
-            total = float(np.add.reduce(field_np, axis=None))
-            if math.isfinite(total) or all_finite(field_np):
-                field = torch.from_numpy(field_np)  # = sensor.field[0]
-            else:
-                finite, total = False, math.nan
-                field = ep.last_field
-                field_np = field.numpy()
-            loaded = total != 0.0 and math.isfinite(total)
-            if loaded or any_true(field_np, axis=None):
-                proj = self.projector(field)  # [351]
-                if not proj.is_cpu or proj.requires_grad:
-                    proj = proj.detach().cpu()
-                tactile[self._hand] = proj.numpy()
-            obs[NATIVE] = field
-            ep.last_field = field
+        if self._taps:
+            native = {}
+            for sensor, (uid, projector, hand) in zip(self.sensors, self._taps, strict=True):
+                field_np = sensor.field_np[0]  # the sensor's reading, the memory of field[0]
+                # one reduction for both checks where it decides them: a finite sum has no NaN /
+                # inf terms, and a non-zero one has a non-zero term (else checked entry by entry)
+                total = float(np.add.reduce(field_np, axis=None))
+                if math.isfinite(total) or all_finite(field_np):
+                    field = torch.from_numpy(field_np)  # = sensor.field[0]
+                else:
+                    finite, total = False, math.nan
+                    field = ep.last_fields[uid]
+                    field_np = field.numpy()
+                loaded = total != 0.0 and math.isfinite(total)
+                if loaded or any_true(field_np, axis=None):
+                    proj = projector(field)  # [351]
+                    if not proj.is_cpu or proj.requires_grad:
+                        proj = proj.detach().cpu()
+                    if self._shared_hand:
+                        np.maximum(tactile[hand], proj.numpy(), out=tactile[hand])
+                    else:
+                        tactile[hand] = proj.numpy()
+                native[uid] = field
+                ep.last_fields[uid] = field
+            obs[NATIVE] = new_tensordict(native, EMPTY, self.device)
         obs[TACTILE] = torch.from_numpy(tactile)
         if self.obs_mode == "rgb":
             data = self.ms_env.get_obs(info)["sensor_data"]
@@ -301,7 +319,8 @@ class ManiSkillTactileEnv(EnvBase):
         options = {"reconfigure": True} if ep.unstable or self.reconfigure_on_reset else None
         _, info = self.ms_env.reset(seed=seed, options=options)
         ep.bind(self.ms_env)
-        ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_field = False, 0, 0, None
+        self.robot_io.bind(self.ms_env)
+        ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_fields = False, 0, 0, {}
         obs, _ = self._observe(info)
         info_out = fault_flags(False, 0, False, False, into=split_info(info)[0])
         return self._pack(obs, info_out, None, False, False, False)

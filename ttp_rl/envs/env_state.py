@@ -13,7 +13,6 @@ are built as a plain dict.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import torch
@@ -26,7 +25,6 @@ __all__ = [
     "Episode",
     "all_finite",
     "any_true",
-    "axis_angle",
     "fault_flags",
     "output_specs",
     "split_info",
@@ -37,7 +35,6 @@ __all__ = [
 INFO_SKIP = ("elapsed_steps", "reconfigure")
 EMPTY = torch.Size([])
 OBS = keys.OBSERVATION_KEY
-FINGER_MAX = 0.04  # panda finger joint range [0, 0.04] m -> gripper opening [0, 1]
 
 
 def _leaf(key) -> str:
@@ -60,53 +57,23 @@ def all_finite(a: np.ndarray) -> bool:
     return bool(np.logical_and.reduce(np.isfinite(a), axis=None))
 
 
-def axis_angle(q) -> tuple[float, float, float]:
-    """Axis-angle of one ``(w, x, y, z)`` quaternion (numpy ``[4]``), as Python floats."""
-    w, x, y, z = q.tolist()
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-8:
-        return x * 2.0, y * 2.0, z * 2.0
-    k = 2.0 * math.atan2(s, w) / s
-    return x * k, y * k, z * k
-
-
 class Episode:
     """The env's per-step bookkeeping, in a plain object: attribute writes on the env (an
-    ``nn.Module``) cost microseconds each."""
+    ``nn.Module``) cost microseconds each. The native state is read by the env's
+    :class:`~ttp_rl.envs.robot_io.RobotIO`."""
 
-    __slots__ = (
-        "unstable", "clip_count", "nonfinite_run", "last_state", "last_field",
-        "robot_px", "root_px", "tcp_px", "elapsed_np",
-    )  # fmt: skip
+    __slots__ = ("unstable", "clip_count", "nonfinite_run", "last_state", "last_fields",
+                 "elapsed_np")
 
     def __init__(self) -> None:
         self.unstable, self.clip_count, self.nonfinite_run = False, 0, 0
-        self.last_state = self.last_field = None
-        self.robot_px = self.root_px = self.tcp_px = self.elapsed_np = None
+        self.last_state, self.last_fields = None, {}
+        self.elapsed_np = None
 
     def bind(self, ms_env) -> None:
-        """Cache the SAPIEN objects read every step (after each reset: a reconfiguration
-        rebuilds them)."""
-        agent = ms_env.agent
-        self.robot_px = agent.robot._objs[0]  # the articulation (CPU physics, one env)
-        self.root_px = agent.robot.root._objs[0]
-        self.tcp_px = agent.tcp._objs[0]
+        """Cache what is read every step (after each reset: a reconfiguration rebuilds it)."""
         # ManiSkill's step counter [1] (a CPU tensor), written through numpy: cheaper than torch
         self.elapsed_np = ms_env.elapsed_steps.numpy()
-
-    def native_list(self) -> list[float]:
-        """``native_dim`` Python floats: arm joints, tcp pose in the robot root frame (position,
-        axis-angle), gripper opening in [0, 1]."""
-        qpos = self.robot_px.qpos  # [9] numpy float32
-        rel = self.root_px.entity_pose.inv() * self.tcp_px.entity_pose
-        grip = float((qpos[7] + qpos[8]) / (2 * FINGER_MAX))
-        return [*qpos[:7].tolist(), *rel.p.tolist(), *axis_angle(rel.q), grip]  # [14]
-
-    def native_vec(self) -> np.ndarray:
-        """float64 ``[native_dim]``: :meth:`native_list` as an array."""
-        return np.array(self.native_list())
 
 
 def split_info(info: dict) -> tuple[dict, bool]:
@@ -152,13 +119,13 @@ def fault_flags(
 def output_specs(
     td: TensorDictBase,
     obs_mode: str,
-    saturation: float | None,
+    saturations: dict[str, float],
     instruction: str,
     low: torch.Tensor,
     high: torch.Tensor,
 ) -> tuple[Composite, Bounded, Unbounded, Composite]:
     """The env's ``(observation, action, reward, done)`` specs, shaped after its reset output
-    ``td`` (``saturation``: the sensor's, ``None`` without one; ``low`` / ``high``: the
+    ``td`` (``saturations``: sensor uid -> its reading's upper bound; ``low`` / ``high``: the
     controller's action bounds ``[A]``)."""
     from ttp_rl.spaces.embodiments import EMBODIMENTS
 
@@ -170,9 +137,10 @@ def output_specs(
             keys.TACTILE_AVAILABLE_KEY: Binary(n=keys.NUM_HANDS, dtype=torch.bool),
         },
     )
-    if saturation is not None:
-        native = td.get(keys.TACTILE_NATIVE_KEY)
-        obs[keys.TACTILE_NATIVE_KEY] = Bounded(0.0, saturation, native.shape)
+    if saturations:
+        native = td.get(keys.TACTILE_NATIVE_KEY)  # uid -> the sensor's reading
+        obs[keys.TACTILE_NATIVE_KEY] = Composite(
+            {uid: Bounded(0.0, top, native.get(uid).shape) for uid, top in saturations.items()})
     if obs_mode == "rgb":
         img = td.get(keys.IMAGE_KEY)
         obs[keys.IMAGE_KEY] = Bounded(0, 255, img.shape, dtype=torch.uint8)

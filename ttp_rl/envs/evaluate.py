@@ -1,5 +1,16 @@
 """Evaluate a policy on a task's ID / OOD splits with TorchRL's ``Collector``.
 
+One command for every registered task (:mod:`ttp_rl.envs.tasks`)::
+
+    python -m ttp_rl.envs.evaluate SoftHard-v1 --policy expert --episodes 50 --seed 0
+    python -m ttp_rl.envs.evaluate SoftHard --policy expert_blind --split ood
+
+``--policy``: ``expert`` (the task's scripted expert), ``expert_blind`` (the same expert with its
+touch zeroed, :class:`TouchZeroed`; proprioception kept), ``random`` (uniform controller
+actions). The last line printed is one JSON object: ``task``, ``policy``, ``episodes``,
+``seed`` and per split the success rate with its 95% Wilson interval and the task's metrics
+with 95% Student-t intervals.
+
 For each split: a fresh env (``make_tactile_env``), seeded once with the split's fixed seed, a
 ``Collector`` run until ``episodes`` episodes have ended, and per-episode results read from the
 last step of each trajectory (``("next", "info", ...)``). Summaries: success rate with a 95%
@@ -22,10 +33,12 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 
 from ttp_rl import keys
 
-__all__ = ["PLUG_IN_SPLITS", "wilson_interval", "mean_interval", "evaluate_policy"]
+__all__ = ["PLUG_IN_SPLITS", "wilson_interval", "mean_interval", "evaluate_policy",
+           "TouchZeroed", "task_policy_factory", "evaluate_task", "main"]
 
 logger = logging.getLogger(__name__)
 
@@ -101,7 +114,8 @@ def evaluate_policy(
 
     Args:
         policy_factory: builds a fresh policy per split (a TensorDict module reading the env's
-            keys and writing the unified ``"action"``).
+            keys and writing the unified ``"action"``; ``None``: TorchRL's random policy over
+            the env's action spec).
 
     Keyword Args:
         splits: split name -> env id.
@@ -169,3 +183,134 @@ def evaluate_policy(
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+class TouchZeroed(TensorDictModuleBase):
+    """A policy that sees no touch: the unified touch, its history, every native reading and
+    the task's tactile ``info`` entries zeroed (the availability flags kept: the hand has a
+    sensor, it reads nothing), proprioception and everything else unchanged.
+
+    Args:
+        policy: the policy (e.g. a scripted expert).
+
+    Keyword Args:
+        touch_info: the task's ``info`` entries that are tactile readings
+            (:attr:`~ttp_rl.envs.task_spec.TaskSpec.touch_info`).
+    """
+
+    def __init__(self, policy, *, touch_info=()) -> None:
+        super().__init__()
+        self.policy = policy
+        self.touch_info = [(keys.ENV_INFO_KEY, name) for name in touch_info]
+        self.in_keys, self.out_keys = list(policy.in_keys), list(policy.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        seen = tensordict.copy()  # a shallow copy: the zeroed entries are new tensors
+        for key in (keys.TACTILE_KEY, keys.TACTILE_HISTORY_KEY, *self.touch_info):
+            value = seen.get(key, None)
+            if value is not None:
+                seen.set(key, torch.zeros_like(value))
+        native = seen.get(keys.TACTILE_NATIVE_KEY, None)
+        if native is not None:
+            seen.set(keys.TACTILE_NATIVE_KEY, native.apply(torch.zeros_like))
+        out = self.policy(seen)
+        for key in self.policy.out_keys:
+            tensordict.set(key, out.get(key))
+        return tensordict
+
+
+POLICIES = ("expert", "expert_blind", "random")
+
+
+def task_policy_factory(spec, policy: str, *, seed: int = 0) -> Callable:
+    """A factory of ``policy`` (one of :data:`POLICIES`) for the task ``spec``."""
+    if policy == "random":
+        return lambda: None
+    if policy in ("expert", "expert_blind"):
+        def make():
+            expert = spec.make_expert(seed=seed, embodiment=spec.embodiment)
+            if policy == "expert":
+                return expert
+            return TouchZeroed(expert, touch_info=spec.touch_info)
+
+        return make
+    raise ValueError(f"unknown policy {policy!r}; expected one of {list(POLICIES)}")
+
+
+def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed: int = 0,
+                  split: str | None = None, env_kwargs: Mapping | None = None,
+                  out_path: str | Path | None = None) -> dict:
+    """:func:`evaluate_policy` of a named ``policy`` on a registered task's splits.
+
+    Args:
+        task: a task name or env id (:func:`ttp_rl.envs.tasks.get_task`).
+
+    Keyword Args:
+        policy: ``expert``, ``expert_blind`` or ``random``.
+        episodes, seed, env_kwargs, out_path: as :func:`evaluate_policy`.
+        split: ``"id"`` or ``"ood"`` (``None``: both, where the task has an OOD split).
+
+    Returns:
+        :func:`evaluate_policy`'s report with ``task`` and ``policy`` added.
+    """
+    from ttp_rl.envs.tasks import get_task
+
+    spec = get_task(task)
+    splits = spec.splits
+    if split is not None:
+        if split not in splits:
+            raise ValueError(f"task {spec.name!r} has splits {list(splits)}, not {split!r}")
+        splits = {split: splits[split]}
+    kwargs = dict(env_kwargs or {})
+    if policy == "random":
+        kwargs.setdefault("unified_action", False)  # uniform over the controller's bounds
+    report = evaluate_policy(task_policy_factory(spec, policy, seed=seed), splits=splits,
+                             episodes=episodes, seed=seed, metrics=spec.metrics,
+                             env_kwargs=kwargs, out_path=None)
+    report = {"task": spec.name, "policy": policy, **report}
+    if out_path is not None:
+        path = Path(out_path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def summary(report: dict) -> dict:
+    """The report without its per-episode rows (the CLI's last line)."""
+    splits = {name: {k: v for k, v in s.items() if k != "per_episode"}
+              for name, s in report["splits"].items()}
+    return {**{k: v for k, v in report.items() if k != "splits"}, "splits": splits}
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    """``python -m ttp_rl.envs.evaluate TASK --policy P --episodes N --seed S [--split]``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m ttp_rl.envs.evaluate",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("task", help="task name or env id (e.g. SoftHard, SoftHard-v1)")
+    parser.add_argument("--policy", default="expert", choices=POLICIES)
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--split", choices=("id", "ood"), default=None)
+    parser.add_argument("--reconfigure", action="store_true",
+                        help="rebuild the scene at every reset (episodes depend on their seed "
+                             "alone; slower)")
+    parser.add_argument("--out", default=None, help="write the full report (every episode) here")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    try:
+        from ttp_rl.envs.tasks import get_task
+
+        get_task(args.task)
+    except KeyError as err:
+        parser.error(str(err.args[0]))
+    env_kwargs = {"reconfigure_on_reset": True} if args.reconfigure else None
+    report = evaluate_task(args.task, policy=args.policy, episodes=args.episodes, seed=args.seed,
+                           split=args.split, env_kwargs=env_kwargs, out_path=args.out)
+    print(json.dumps(summary(report)))
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -28,6 +28,9 @@ class TactilePadConfig:
             (contacts on other faces of the link).
         shape_index: index of the link's collision shape that carries the pad (``None``: all of
             the link's shapes); contacts on other shapes are not sensed.
+        grid: ``(rows, cols)`` cells of this pad (``None``: the sensor's ``grid``). Rows run
+            along ``v``, columns along ``u`` (:func:`~ttp_rl.envs.gel_pad.pad_grid`).
+        name: the pad's name (e.g. an Inspire array's, ``"index_tip"``; ``None``: unnamed).
     """
 
     link_name: str
@@ -37,6 +40,8 @@ class TactilePadConfig:
     size: tuple[float, float]
     thickness_tol: float = 2.0e-3
     shape_index: int | None = None
+    grid: tuple[int, int] | None = None
+    name: str | None = None
 
 
 def panda_gel_pads() -> tuple[TactilePadConfig, TactilePadConfig]:

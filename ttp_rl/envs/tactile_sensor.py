@@ -5,9 +5,11 @@ In the style of :mod:`mani_skill.sensors.base_sensor`: a config dataclass and a 
 owning task calls :meth:`ContactTactileSensor.capture` (ttp_rl's tasks do it in
 ``_after_control_step``); it reads ``scene.px.get_contacts()``, keeps the points that touch one of
 the sensor's links and are not speculative (non-zero impulse, separation below a tolerance),
-expresses them in each pad's frame and turns them into the embodiment's native taxel readings
-with :class:`~ttp_rl.envs.gel_pad.GelPadModel` (visuo-tactile pads) or
-:class:`~ttp_rl.envs.gel_pad.PiezoArrayModel` (piezoresistive arrays).
+expresses them in each pad's frame and turns them into the gel pads' indentation with
+:class:`~ttp_rl.envs.gel_pad.GelPadModel` (visuo-tactile pads; piezoresistive arrays are
+:class:`~ttp_rl.envs.cell_array.CellArraySensor`). A task's
+:class:`~ttp_rl.envs.sensors.TactileSensors` reads the contacts once per step for all its sensors
+and passes them to ``capture``.
 
 Native readings (``get_obs``):
 
@@ -46,7 +48,7 @@ from ttp_rl.envs.contact_forces import (  # noqa: E402
     pads_load_on_body,
     world_to_pad,
 )
-from ttp_rl.envs.gel_pad import GelPadModel, PiezoArrayModel, pad_grid  # noqa: E402
+from ttp_rl.envs.gel_pad import GelPadModel, pad_grid  # noqa: E402
 from ttp_rl.envs.pads import TactilePadConfig, panda_gel_pads  # noqa: E402
 
 __all__ = [
@@ -65,8 +67,9 @@ class ContactTactileSensorConfig(BaseSensorConfig):
         uid: sensor name.
         pads: the sensing surfaces (:class:`~ttp_rl.envs.pads.TactilePadConfig`), in the order
             of the native ``P`` axis.
-        kind: ``"gripper_gel_pad"`` (indentation, :class:`GelPadModel`) or ``"piezo_array"``
-            (pressure, :class:`PiezoArrayModel`).
+        kind: ``"gripper_gel_pad"`` (indentation, :class:`GelPadModel`), the one kind of
+            :data:`ttp_rl.spaces.adapter.TACTILE_SENSORS` this sensor models (cell arrays:
+            :class:`~ttp_rl.envs.cell_array.CellArraySensor`).
         grid: ``(H, W)`` taxels per pad.
         model_kwargs: extra keyword arguments of the field model (``sigma``, ``max_depth``,
             ``young_modulus``, ``thickness``, ``max_pressure``).
@@ -98,10 +101,10 @@ class ContactTactileSensorConfig(BaseSensorConfig):
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.kind not in ("gripper_gel_pad", "piezo_array"):
+        if self.kind != "gripper_gel_pad":
             raise ValueError(
-                f"sensor {self.uid!r}: kind {self.kind!r} must be 'gripper_gel_pad' or "
-                "'piezo_array'"
+                f"sensor {self.uid!r}: kind {self.kind!r} must be 'gripper_gel_pad' (cell arrays: "
+                "ttp_rl.envs.cell_array.CellArraySensor)"
             )
         if not self.pads:
             raise ValueError(f"sensor {self.uid!r}: needs at least one pad")
@@ -132,8 +135,7 @@ class ContactTactileSensor(BaseSensor):
         size = pads[0].size
         kwargs = dict(size=size, grid=config.grid, noise_std=config.noise_std)
         kwargs.update(config.model_kwargs)
-        model_cls = GelPadModel if config.kind == "gripper_gel_pad" else PiezoArrayModel
-        self.model = model_cls(**kwargs)
+        self.model = GelPadModel(**kwargs)
         self._frames = np.stack(
             [
                 np.stack(
@@ -204,7 +206,7 @@ class ContactTactileSensor(BaseSensor):
         self.rest_contacts = []
 
     # -- reading -------------------------------------------------------------------------------
-    def _pressure(self) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    def _pressure(self, contacts) -> tuple[np.ndarray, np.ndarray, list[int]]:
         """Contact pressure maps ``[1, P, H, W]`` (Pa, float32), net forces ``[P, 3]`` (pad
         frame, N, float32; normal > 0 when pressing) and point counts (``P`` ints) from the
         current contacts.
@@ -217,7 +219,6 @@ class ContactTactileSensor(BaseSensor):
         p = len(self._axes)
         net = [[0.0, 0.0, 0.0] for _ in range(p)]  # per pad (n, u, v): on the pad
         counts = [0] * p
-        contacts = self.scene.px.get_contacts()
         self.contacts = contacts  # the last read contacts, for the task's own metrics
         self.rest_contacts = rest = []  # those of them not on a pad
         pad_of, inv_dt = self._pad_of, self._inv_dt
@@ -327,9 +328,12 @@ class ContactTactileSensor(BaseSensor):
         self._link_q = [pose.q.tolist() for pose in self._link_poses]
         return self._link_poses
 
-    def capture(self) -> None:
-        """Read the current contacts into native readings (call once per control step)."""
-        pressure, net, counts = self._pressure()
+    def capture(self, contacts=None) -> None:
+        """Read one step's contacts (``scene.px.get_contacts()`` if not given) into native
+        readings (once per control step)."""
+        if contacts is None:
+            contacts = self.scene.px.get_contacts()
+        pressure, net, counts = self._pressure(contacts)
         if self.config.noise_std > 0 or any(counts):
             # [1, P, H, W]; the pressure map is >= 0: box weights and pad presses are
             field = self.model.read_numpy(pressure, self.generator, nonnegative=True)

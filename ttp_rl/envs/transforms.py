@@ -25,6 +25,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
 
 from ttp_rl import keys
+from ttp_rl.envs.robot_io import GRIPPER_Q_MAX, GRIPPER_Q_MIN, make_robot_io
 
 __all__ = [
     "EEF_REFERENCE_ROTATION",
@@ -39,12 +40,6 @@ __all__ = [
     "chunked_policy",
     "make_tactile_env",
 ]
-
-#: the panda gripper controller's normalised range [-1, 1] spans these finger targets (m);
-#: the unified gripper opening o in [0, 1] is the finger target / 0.04.
-GRIPPER_Q_MIN, GRIPPER_Q_MAX = -0.01, 0.04
-_FINGER_OPEN = 0.04
-CONTROL_MODES = ("pd_ee_pose", "pd_joint_pos")
 
 #: float ``[3, 3]``: the reference orientation R_ref of the unified eef rotation, the panda's
 #: gripper-down tcp pose in the robot root frame (a rotation by pi about the root's x axis; the
@@ -92,53 +87,20 @@ def _rc():
     return rotation_conversions
 
 
-def _check_mode(control_mode: str) -> None:
-    if control_mode not in CONTROL_MODES:
-        raise ValueError(
-            f"unified actions support control_mode {CONTROL_MODES}, got {control_mode!r}"
-        )
-
-
-def _gripper_command(opening: torch.Tensor) -> torch.Tensor:
-    """Unified gripper opening ``[*B, 1]`` in [0, 1] -> the controller's normalised command."""
-    return (opening * _FINGER_OPEN - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
-
-
 def unified_to_native_action(native14: torch.Tensor, *, control_mode: str) -> torch.Tensor:
-    """``franka_gripper`` native vector ``[*B, 14]`` -> controller action.
-
-    ``pd_ee_pose``: ``[*B, 7]`` = tcp position (root frame), XYZ Euler angles, gripper in
-    [-1, 1]; the joint dims are not executed by this controller. ``pd_joint_pos``: ``[*B, 8]``
-    = 7 joints, gripper; the eef dims are not executed.
-    """
-    _check_mode(control_mode)
-    grip = _gripper_command(native14[..., 13:14])
-    if control_mode == "pd_joint_pos":
-        return torch.cat([native14[..., :7], grip], dim=-1)  # [*B, 8]
-    rc = _rc()
-    rot = rc.axis_angle_to_matrix(native14[..., 10:13])  # [*B, 3, 3]
-    euler = rc.matrix_to_euler_angles(rot, "XYZ")  # [*B, 3]
-    return torch.cat([native14[..., 7:10], euler, grip], dim=-1)  # [*B, 7]
+    """``franka_gripper`` native vector ``[*B, 14]`` -> panda controller action
+    (:meth:`ttp_rl.envs.robot_io.PandaGripperIO.to_controller`)."""
+    return make_robot_io("franka_gripper", control_mode=control_mode).to_controller(
+        native14, control_mode=control_mode)
 
 
 def native_to_unified_action(
     action: torch.Tensor, state14: torch.Tensor, *, control_mode: str
 ) -> torch.Tensor:
-    """Controller action -> ``franka_gripper`` native vector ``[*B, 14]``.
-
-    The dims the controller does not set are taken from the current native state ``state14``
-    (joints for ``pd_ee_pose``; eef pose for ``pd_joint_pos``), so the vector is a consistent
-    target.
-    """
-    _check_mode(control_mode)
-    grip = (action[..., -1:] + 1) / 2 * (GRIPPER_Q_MAX - GRIPPER_Q_MIN) + GRIPPER_Q_MIN
-    opening = grip / _FINGER_OPEN
-    if control_mode == "pd_joint_pos":
-        return torch.cat([action[..., :7], state14[..., 7:13], opening], dim=-1)
-    rc = _rc()
-    rot = rc.euler_angles_to_matrix(action[..., 3:6], "XYZ")
-    aa = rc.matrix_to_axis_angle(rot)
-    return torch.cat([state14[..., :7], action[..., :3], aa, opening], dim=-1)  # [*B, 14]
+    """Panda controller action -> ``franka_gripper`` native vector ``[*B, 14]``
+    (:meth:`ttp_rl.envs.robot_io.PandaGripperIO.from_controller`)."""
+    return make_robot_io("franka_gripper", control_mode=control_mode).from_controller(
+        action, state14, control_mode=control_mode)
 
 
 class UnifiedActionTransform(Transform):
@@ -146,38 +108,43 @@ class UnifiedActionTransform(Transform):
 
     The action spec seen by the policy becomes ``Unbounded([*B, 200])``; on the way in
     (``inv``), ``embodiment.from_unified(strict=False, validate=False)`` reads the native vector
-    (unused unified dims are ignored: they are a policy's free outputs), and
-    :func:`unified_to_native_action` converts it. Non-finite values pass through unchanged so
-    that the env flags them (it never sends them to the simulator).
+    (unused unified dims are ignored: they are a policy's free outputs), and the embodiment's
+    :class:`~ttp_rl.envs.robot_io.RobotIO` converts it to the controller's action (e.g. the
+    panda's ``pd_ee_pose``: tcp position + XYZ Euler angles + gripper). Non-finite values pass
+    through unchanged so that the env flags them (it never sends them to the simulator).
 
     With ``eef_reference`` the unified ``eef_rotation`` slot of the observed state
     ``("observation", "state")`` ``[*B, 200]`` (forward) and of the action (inverse) is relative
     to :data:`EEF_REFERENCE_ROTATION`: the state is mapped by :func:`eef_rotation_to_reference`,
-    the action's rotation is composed back (``R = R_ref exp(a)``) before the Euler conversion,
-    so the round trip to the native ``pd_ee_pose`` action is exact.
+    the action's rotation is composed back (``R = R_ref exp(a)``) and handed to the controller
+    conversion as a matrix, so the round trip to the native ``pd_ee_pose`` action is exact.
 
     Keyword Args:
         embodiment: registry name (``"franka_gripper"``).
         control_mode: the env's controller.
         eef_reference: express the eef rotation relative to the gripper-down reference.
+        agent: the ManiSkill agent uid (checked against the embodiment's RobotIO; ``None``: not
+            checked).
     """
 
     def __init__(self, *, embodiment: str = "franka_gripper", control_mode: str = "pd_ee_pose",
-                 eef_reference: bool = False):
+                 eef_reference: bool = False, agent: str | None = None):
         in_keys = [keys.STATE_KEY] if eef_reference else []
         super().__init__(in_keys=in_keys, out_keys=list(in_keys),
                          in_keys_inv=[keys.ACTION_KEY], out_keys_inv=[keys.ACTION_KEY])
-        _check_mode(control_mode)
         from ttp_rl.spaces.action import slot
-        from ttp_rl.spaces.embodiments import get_embodiment
 
-        self.embodiment = get_embodiment(embodiment)
+        self.robot_io = make_robot_io(embodiment, agent, control_mode)
+        self.embodiment = self.robot_io.emb
         self.control_mode = control_mode
         self.eef_reference = bool(eef_reference)
         self._rot = slot("eef_rotation")
-        if self.eef_reference and not self.embodiment.state_mask()[self._rot].all():
+        if self.eef_reference and not (self.robot_io.eef
+                                       and self.embodiment.state_mask()[self._rot].all()):
             raise ValueError(f"eef_reference=True needs an embodiment with an 'eef_rotation' "
                              f"slot; {embodiment!r} has none")
+        self._native_rot = (self.embodiment.field_slice("right_eef_rotation")
+                            if self.eef_reference else None)
 
     def _apply_transform(self, state: torch.Tensor) -> torch.Tensor:
         out = state.clone()  # [*B, 200]
@@ -188,14 +155,13 @@ class UnifiedActionTransform(Transform):
         return self._call(tensordict_reset) if self.eef_reference else tensordict_reset
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
-        native = self.embodiment.from_unified(action, strict=False, validate=False)  # [*B, 14]
-        if not self.eef_reference or self.control_mode != "pd_ee_pose":
+        native = self.embodiment.from_unified(action, strict=False, validate=False)  # [*B, D]
+        rotation = None
+        if self.eef_reference and self.control_mode == "pd_ee_pose":
             # (pd_joint_pos does not execute the eef dims: nothing to map back)
-            return unified_to_native_action(native, control_mode=self.control_mode)
-        rc = _rc()
-        euler = rc.matrix_to_euler_angles(_from_reference_matrix(native[..., 10:13]), "XYZ")
-        grip = _gripper_command(native[..., 13:14])  # [*B, 1]
-        return torch.cat([native[..., 7:10], euler, grip], dim=-1)  # [*B, 7]
+            rotation = _from_reference_matrix(native[..., self._native_rot])  # [*B, 3, 3]
+        return self.robot_io.to_controller(native, control_mode=self.control_mode,
+                                           rotation=rotation)
 
     def transform_action_spec(self, action_spec):
         return Unbounded((*action_spec.shape[:-1], keys.ACTION_DIM), device=action_spec.device)
@@ -329,21 +295,24 @@ def make_tactile_env(
     unified_action: bool = True,
     history_length: int = 4,
     history_stride: int = 8,
-    eef_reference: bool = True,
+    eef_reference: bool | None = None,
     **env_kwargs,
 ) -> TransformedEnv:
     """``ManiSkillTactileEnv(env_id, **env_kwargs)`` with InitTracker, the unified action map
     (``unified_action=True``; its eef rotation relative to the gripper-down reference with
-    ``eef_reference``, see :class:`UnifiedActionTransform`) and the tactile history
+    ``eef_reference``, by default wherever the robot has a tcp pose, see
+    :class:`UnifiedActionTransform`) and the tactile history
     (``history_length > 0``)."""
     from ttp_rl.envs.env import ManiSkillTactileEnv
 
     env = ManiSkillTactileEnv(env_id, **env_kwargs)
+    if eef_reference is None:  # wherever the robot has a tcp pose
+        eef_reference = env.robot_io.eef
     transforms = [InitTracker()]
     if unified_action:
         transforms.append(
             UnifiedActionTransform(embodiment=env.embodiment.name, control_mode=env.control_mode,
-                                   eef_reference=eef_reference)
+                                   eef_reference=eef_reference, agent=env.ms_env.agent.uid)
         )
     if history_length > 0:
         transforms.append(TactileHistoryTransform(length=history_length, stride=history_stride))

@@ -22,16 +22,32 @@ from mani_skill.envs.utils import randomization  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
 from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
+import dataclasses  # noqa: E402
+
 from ttp_rl.envs.env_state import all_finite  # noqa: E402
 from ttp_rl.envs.pads import panda_gel_pads  # noqa: E402
-from ttp_rl.envs.tactile_sensor import (  # noqa: E402
-    ContactTactileSensor,
-    ContactTactileSensorConfig,
-)
+from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
+from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
 
 __all__ = ["TactilePlugInEnv", "TactilePlugInOODEnv", "PLUG_IN_INSTRUCTION"]
 
 PLUG_IN_INSTRUCTION = "insert the plug into the socket"
+#: the task's declaration (its sensor's grid and noise follow the env's keyword arguments)
+PLUG_IN = TaskSpec(
+    name="PlugIn",
+    env_id="TactilePlugIn-v1",
+    ood_env_id="TactilePlugInOOD-v1",
+    embodiment="franka_gripper",
+    robots=(RobotSpec("panda"),),
+    instruction=PLUG_IN_INSTRUCTION,
+    sensors=(SensorSpec("gel_pads", kind="gripper_gel_pad", pads=panda_gel_pads()),),
+    metrics=("obj_to_goal_dist", "obj_to_goal_angle", "insertion_depth"),
+    touch_info=("pad_force",),
+    control_mode="pd_ee_pose",
+    expert="ttp_rl.envs.experts.plug_in:PlugInExpert",
+    category="vision defect",
+    paper_task="PlugIn (Gripper)",
+)
 #: hand -> plug: the tcp grips the plug base's centre from above (plug frame).
 _GRIP_OFFSET = (-0.02, 0.0, 0.0)
 
@@ -55,7 +71,7 @@ def _yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
 
 
 @register_env("TactilePlugIn-v1", max_episode_steps=150)
-class TactilePlugInEnv(PlugChargerEnv):
+class TactilePlugInEnv(TactileTask, PlugChargerEnv):
     """
     **Task Description:**
     A Franka (panda) whose parallel gripper carries two DM-Tac-like visuo-tactile gel pads holds
@@ -102,7 +118,7 @@ class TactilePlugInEnv(PlugChargerEnv):
     SUPPORTED_REWARD_MODES = ["none", "sparse"]
     drop_height = 0.03
     contact_offset = 2e-3
-    instruction = PLUG_IN_INSTRUCTION
+    task_spec = PLUG_IN
 
     def __init__(
         self,
@@ -164,19 +180,8 @@ class TactilePlugInEnv(PlugChargerEnv):
             if "finger" in link.name:
                 for shape in link._objs[0].get_collision_shapes():
                     shape.set_contact_offset(self.contact_offset)
-        self.tactile = ContactTactileSensor(
-            ContactTactileSensorConfig(
-                uid="gel_pads",
-                pads=panda_gel_pads(),
-                kind="gripper_gel_pad",
-                grid=self.tactile_grid,
-                noise_std=self.tactile_noise,
-                control_dt=1.0 / self.control_freq,
-                gravity=tuple(float(g) for g in self.sim_config.scene_config.gravity),
-            ),
-            self.scene,
-            self.agent.robot,
-        )
+        self.load_tactile()
+        self.tactile = self.tactile_sensors["gel_pads"]
         self._plug_body, self._socket_body = (
             actor._objs[0].find_component_by_type(sapien.physx.PhysxRigidBaseComponent)
             for actor in (self.charger, self.receptacle)
@@ -226,7 +231,7 @@ class TactilePlugInEnv(PlugChargerEnv):
         self._root_inv = self.agent.robot.root._objs[0].entity_pose.inv()
         self._goal_raw = _raw_np(self._root_inv * self._goal_sp)  # [1, 7]
         self._goal_finite = all_finite(self._goal_raw)
-        self.tactile.reset(seed=None if options is None else options.get("tactile_seed"))
+        self.reset_tactile(options)
 
     def _solve_grasp_ik(self, tcp_world: Pose) -> torch.Tensor:
         """Joint positions ``[1, 9]`` putting the tcp at ``tcp_world`` (pinocchio IK, CPU)."""
@@ -246,10 +251,12 @@ class TactilePlugInEnv(PlugChargerEnv):
             )
         return torch.as_tensor(np.asarray(q, np.float32))[None]
 
-    # -- stepping ------------------------------------------------------------------------------
-    def _after_control_step(self):
-        self.tactile.capture()
+    def sensor_specs(self) -> tuple[SensorSpec, ...]:
+        """The gel pads, with the env's ``tactile_grid`` and ``tactile_noise``."""
+        (pads,) = self.task_spec.sensors
+        return (dataclasses.replace(pads, grid=self.tactile_grid, noise_std=self.tactile_noise),)
 
+    # -- stepping ------------------------------------------------------------------------------
     def _metrics(self) -> tuple:
         """``(dist, angle, depth, plug-socket force, grasped, fail, floats)`` of the current
         state: Python floats / bools, and ``floats`` float32 ``[11]``: the four float metrics
@@ -314,7 +321,7 @@ class TactilePlugInEnv(PlugChargerEnv):
         # a contact's bodies are physx components, not the actors' entities
         plug, socket = self._plug_body, self._socket_body
         x = y = z = 0.0
-        for contact in self.tactile.rest_contacts:  # those not on the gel pads
+        for contact in self.tactile_sensors.rest_contacts:  # those on no sensor
             b0, b1 = contact.bodies
             if b0 is plug and b1 is socket:
                 sign = 1.0

@@ -1,0 +1,295 @@
+"""How a simulated robot's state and commands meet its embodiment's native vector.
+
+A :class:`RobotIO` reads the native state of an embodiment (:mod:`ttp_rl.spaces.embodiments`)
+from a ManiSkill agent, and turns a native vector (the unified action read back through the
+embodiment's adapter) into that agent's controller action. The env
+(:class:`~ttp_rl.envs.env.ManiSkillTactileEnv`) and
+:class:`~ttp_rl.envs.transforms.UnifiedActionTransform` use it and hold no robot constants. Every
+native slice is taken by field name (:meth:`~ttp_rl.spaces.adapter.Embodiment.field_slice`).
+
+Built in (:data:`ROBOT_IO`, keyed by embodiment name):
+
+====================  =====================  ===============================================
+embodiment            ManiSkill agent(s)     native vector
+====================  =====================  ===============================================
+``franka_gripper``    ``panda``,             7 joints, tcp pose (root frame: position,
+                      ``panda_wristcam``     axis-angle), gripper opening in [0, 1]
+``franka_inspire``    ``panda_inspire_right``  7 joints, tcp pose, the Inspire hand's 6 driven
+                                             joints (rad, :data:`INSPIRE_DOF_NAMES` order)
+====================  =====================  ===============================================
+
+:class:`JointPositionIO` serves any other agent whose embodiment is its joint positions
+(``pd_joint_pos``): a new robot needs an embodiment and, at most, a subclass here.
+
+The per-step read (:meth:`RobotIO.native_list`) works on SAPIEN's C++ objects and Python floats:
+torch's per-call cost dominates on these small vectors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+__all__ = [
+    "RobotIO",
+    "PandaGripperIO",
+    "PandaInspireIO",
+    "JointPositionIO",
+    "ROBOT_IO",
+    "make_robot_io",
+    "axis_angle",
+]
+
+FINGER_MAX = 0.04  # panda finger joint range [0, 0.04] m -> gripper opening [0, 1]
+#: the panda gripper controller's normalised range [-1, 1] spans these finger targets (m)
+GRIPPER_Q_MIN, GRIPPER_Q_MAX = -0.01, 0.04
+
+
+def axis_angle(q) -> tuple[float, float, float]:
+    """Axis-angle of one ``(w, x, y, z)`` quaternion (numpy ``[4]``), as Python floats."""
+    w, x, y, z = q.tolist()
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-8:
+        return x * 2.0, y * 2.0, z * 2.0
+    k = 2.0 * math.atan2(s, w) / s
+    return x * k, y * k, z * k
+
+
+def _rc():
+    from ttp_rl.envs.vulkan import import_sapien
+
+    import_sapien()
+    from mani_skill.utils.geometry import rotation_conversions
+
+    return rotation_conversions
+
+
+class RobotIO:
+    """The native vector of one embodiment on one ManiSkill agent (subclass per robot).
+
+    Keyword Args:
+        embodiment: the registered embodiment's name.
+
+    Class attributes: ``embodiment`` (default name), ``agents`` (ManiSkill agent uids it serves;
+    empty: any), ``control_modes`` (controllers :meth:`to_controller` supports), ``eef``
+    (whether the native vector has a root-frame tcp pose: fields ``right_eef_position`` /
+    ``right_eef_rotation``).
+    """
+
+    embodiment: str = ""
+    agents: tuple[str, ...] = ()
+    control_modes: tuple[str, ...] = ("pd_joint_pos",)
+    eef: bool = False
+
+    def __init__(self, *, embodiment: str | None = None) -> None:
+        from ttp_rl.spaces.embodiments import get_embodiment
+
+        self.emb = get_embodiment(embodiment or self.embodiment)
+        self.native_dim = self.emb.native_dim
+
+    def check(self, agent_uid: str | None, control_mode: str) -> None:
+        """Raise ``ValueError`` unless this IO serves ``agent_uid`` (``None``: not checked)
+        with ``control_mode``."""
+        if self.agents and agent_uid is not None and agent_uid not in self.agents:
+            raise ValueError(f"{type(self).__name__} ({self.emb.name}) serves agents "
+                             f"{list(self.agents)}, not {agent_uid!r}")
+        if control_mode not in self.control_modes:
+            raise ValueError(f"{self.emb.name} on {agent_uid!r}: unified actions support "
+                             f"control_mode {list(self.control_modes)}, got {control_mode!r}")
+
+    # -- state -----------------------------------------------------------------------------------
+    def bind(self, ms_env) -> None:
+        """Cache the SAPIEN objects read every step (after each reset: a reconfiguration
+        rebuilds them)."""
+        agent = ms_env.agent
+        self.robot_px = agent.robot._objs[0]  # the articulation (CPU physics, one env)
+        self.root_px = agent.robot.root._objs[0]
+        tcp = getattr(agent, "tcp", None)
+        self.tcp_px = None if tcp is None else tcp._objs[0]
+        names = [j.name for j in self.robot_px.active_joints]
+        self._joint_index = {n: i for i, n in enumerate(names)}
+
+    def joint_indices(self, names) -> list[int]:
+        """qpos indices of the named active joints (``KeyError`` lists the agent's joints)."""
+        try:
+            return [self._joint_index[n] for n in names]
+        except KeyError as err:
+            raise KeyError(f"{self.emb.name}: the agent has no active joint {err.args[0]!r}; "
+                           f"joints: {list(self._joint_index)}") from None
+
+    def tcp_pose(self) -> list[float]:
+        """The tcp pose in the robot root frame: position (3) and axis-angle (3), floats."""
+        rel = self.root_px.entity_pose.inv() * self.tcp_px.entity_pose
+        return [*rel.p.tolist(), *axis_angle(rel.q)]
+
+    def native_list(self) -> list[float]:
+        """The native state, ``native_dim`` Python floats."""
+        raise NotImplementedError
+
+    # -- actions ---------------------------------------------------------------------------------
+    def to_controller(self, native: torch.Tensor, *, control_mode: str,
+                      rotation: torch.Tensor | None = None) -> torch.Tensor:
+        """Native vector ``[*B, native_dim]`` -> controller action ``[*B, A]``.
+
+        ``rotation`` ``[*B, 3, 3]``: the tcp's root-frame rotation matrix, used instead of the
+        native axis-angle where given (exact near a rotation by pi, where axis-angle is not)."""
+        raise NotImplementedError
+
+    def from_controller(self, action: torch.Tensor, state: torch.Tensor, *,
+                        control_mode: str) -> torch.Tensor:
+        """Controller action ``[*B, A]`` -> native vector ``[*B, native_dim]``; the dims the
+        controller does not set come from the current native ``state``, so the vector is a
+        consistent target (e.g. to record a scripted controller's demos)."""
+        raise NotImplementedError
+
+    def _native_ee(self, action: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """``state`` with its tcp pose fields set from ``pd_ee_pose``'s ``action[..., :6]``."""
+        rc = _rc()
+        aa = rc.matrix_to_axis_angle(rc.euler_angles_to_matrix(action[..., 3:6], "XYZ"))
+        out = state.clone()
+        out[..., self.emb.field_slice("right_eef_position")] = action[..., :3]
+        out[..., self.emb.field_slice("right_eef_rotation")] = aa
+        return out
+
+    def _ee_pose(self, native: torch.Tensor, rotation: torch.Tensor | None) -> torch.Tensor:
+        """``[*B, 6]``: tcp position and XYZ Euler angles (``pd_ee_pose``'s convention)."""
+        rc = _rc()
+        if rotation is None:
+            rotation = rc.axis_angle_to_matrix(native[..., self.emb.field_slice("right_eef_rotation")])
+        euler = rc.matrix_to_euler_angles(rotation, "XYZ")  # [*B, 3]
+        return torch.cat([native[..., self.emb.field_slice("right_eef_position")], euler], -1)
+
+
+class PandaGripperIO(RobotIO):
+    """``franka_gripper`` on ManiSkill's panda: 7 joints, tcp pose, gripper opening [0, 1].
+
+    ``pd_ee_pose``: ``[*B, 7]`` = tcp position (root frame), XYZ Euler angles, gripper command
+    in [-1, 1]; ``pd_joint_pos``: ``[*B, 8]`` = 7 joints, gripper. The dims a controller does
+    not execute are ignored.
+    """
+
+    embodiment = "franka_gripper"
+    agents = ("panda", "panda_wristcam")
+    control_modes = ("pd_ee_pose", "pd_joint_pos")
+    eef = True
+
+    def native_list(self) -> list[float]:
+        qpos = self.robot_px.qpos  # [9] numpy float32
+        grip = float((qpos[7] + qpos[8]) / (2 * FINGER_MAX))
+        return [*qpos[:7].tolist(), *self.tcp_pose(), grip]  # [14]
+
+    @staticmethod
+    def gripper_command(opening: torch.Tensor) -> torch.Tensor:
+        """Gripper opening ``[*B, 1]`` in [0, 1] -> the controller's normalised command."""
+        return (opening * FINGER_MAX - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
+
+    def to_controller(self, native, *, control_mode, rotation=None):
+        grip = self.gripper_command(native[..., self.emb.field_slice("gripper")])
+        if control_mode == "pd_joint_pos":
+            joints = native[..., self.emb.field_slice("right_arm_joints")]
+            return torch.cat([joints, grip], dim=-1)  # [*B, 8]
+        return torch.cat([self._ee_pose(native, rotation), grip], dim=-1)  # [*B, 7]
+
+    def from_controller(self, action, state, *, control_mode):
+        grip = (action[..., -1:] + 1) / 2 * (GRIPPER_Q_MAX - GRIPPER_Q_MIN) + GRIPPER_Q_MIN
+        out = self._native_ee(action, state) if control_mode == "pd_ee_pose" else state.clone()
+        if control_mode == "pd_joint_pos":
+            out[..., self.emb.field_slice("right_arm_joints")] = action[..., :7]
+        out[..., self.emb.field_slice("gripper")] = grip / FINGER_MAX
+        return out  # [*B, 14]
+
+
+class PandaInspireIO(RobotIO):
+    """``franka_inspire`` on ``panda_inspire_right`` (:mod:`ttp_rl.envs.robots.panda_inspire`).
+
+    Native: 7 arm joints, tcp pose, the hand's 6 driven joints in :data:`~ttp_rl.spaces.
+    embodiments.INSPIRE_DOF_NAMES` order (little, ring, middle, index, thumb bend = CMC pitch,
+    thumb rotate = CMC yaw; radians). ``pd_ee_pose``: ``[*B, 12]`` = tcp position, XYZ Euler
+    angles, the 6 hand joint targets in the controller's order (thumb CMC yaw, thumb CMC pitch,
+    index, middle, ring, pinky MCP); ``pd_joint_pos``: ``[*B, 13]`` = 7 joints, 6 hand joints.
+    """
+
+    embodiment = "franka_inspire"
+    agents = ("panda_inspire_right",)
+    control_modes = ("pd_ee_pose", "pd_joint_pos")
+    eef = True
+    #: the controller's hand joints, as positions in the native hand field (INSPIRE_DOF_NAMES)
+    CONTROLLER_FROM_NATIVE = (5, 4, 3, 2, 1, 0)
+
+    def bind(self, ms_env) -> None:
+        super().bind(ms_env)
+        from ttp_rl.envs.robots.panda_inspire import ARM_JOINTS, HAND_DRIVEN_JOINTS
+
+        self._arm = self.joint_indices(ARM_JOINTS)
+        hand = self.joint_indices(HAND_DRIVEN_JOINTS)  # controller order
+        self._hand = [hand[self.CONTROLLER_FROM_NATIVE.index(k)] for k in range(6)]
+
+    def native_list(self) -> list[float]:
+        q = self.robot_px.qpos.tolist()  # float32 values as Python floats
+        return [*(q[i] for i in self._arm), *self.tcp_pose(), *(q[i] for i in self._hand)]
+
+    def to_controller(self, native, *, control_mode, rotation=None):
+        hand = native[..., self.emb.field_slice("right_inspire")][..., list(
+            self.CONTROLLER_FROM_NATIVE)]  # [*B, 6], controller order
+        if control_mode == "pd_joint_pos":
+            joints = native[..., self.emb.field_slice("right_arm_joints")]
+            return torch.cat([joints, hand], dim=-1)  # [*B, 13]
+        return torch.cat([self._ee_pose(native, rotation), hand], dim=-1)  # [*B, 12]
+
+    def from_controller(self, action, state, *, control_mode):
+        hand = action[..., -6:][..., [self.CONTROLLER_FROM_NATIVE.index(k) for k in range(6)]]
+        out = self._native_ee(action, state) if control_mode == "pd_ee_pose" else state.clone()
+        if control_mode == "pd_joint_pos":
+            out[..., self.emb.field_slice("right_arm_joints")] = action[..., :7]
+        out[..., self.emb.field_slice("right_inspire")] = hand
+        return out  # [*B, 19]
+
+
+class JointPositionIO(RobotIO):
+    """Any agent whose embodiment's native vector is its active joints' positions, in the
+    agent's order (``pd_joint_pos``: the action is the same vector)."""
+
+    def bind(self, ms_env) -> None:
+        super().bind(ms_env)
+        n = len(self._joint_index)
+        if n != self.native_dim:
+            raise ValueError(f"embodiment {self.emb.name!r} has {self.native_dim} native dims but "
+                             f"the agent has {n} active joints: {list(self._joint_index)}")
+
+    def native_list(self) -> list[float]:
+        return self.robot_px.qpos.tolist()
+
+    def to_controller(self, native, *, control_mode, rotation=None):
+        return native  # [*B, native_dim] joint targets
+
+    def from_controller(self, action, state, *, control_mode):
+        return action.clone()
+
+
+#: embodiment name -> its RobotIO class (:func:`make_robot_io` falls back to JointPositionIO).
+ROBOT_IO: dict[str, type[RobotIO]] = {
+    cls.embodiment: cls for cls in (PandaGripperIO, PandaInspireIO)
+}
+
+
+def make_robot_io(embodiment: str, agent_uid: str | None = None,
+                  control_mode: str | None = None) -> RobotIO:
+    """The :class:`RobotIO` of ``embodiment`` on ``agent_uid`` (checked for ``control_mode``
+    where given: the unified actions need it, the native state does not)."""
+    cls = ROBOT_IO.get(embodiment)
+    io = cls() if cls is not None else JointPositionIO(embodiment=embodiment)
+    if io.agents and agent_uid is not None and agent_uid not in io.agents:
+        raise ValueError(f"{type(io).__name__} ({io.emb.name}) serves agents {list(io.agents)}, "
+                         f"not {agent_uid!r}")
+    if control_mode is not None:
+        io.check(agent_uid, control_mode)
+    return io
+
+
+def native_array(io: RobotIO) -> np.ndarray:
+    """float64 ``[native_dim]``: :meth:`RobotIO.native_list` as an array."""
+    return np.array(io.native_list())

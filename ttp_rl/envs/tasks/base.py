@@ -1,0 +1,48 @@
+"""The shared part of ttp_rl's ManiSkill tasks: the declaration and the sensors built from it.
+
+A task class mixes :class:`TactileTask` in before ManiSkill's ``BaseEnv`` (or a ManiSkill task)
+and sets ``task_spec`` (:class:`~ttp_rl.envs.task_spec.TaskSpec`). Its ``_load_scene`` calls
+:meth:`TactileTask.load_tactile` once the robot and objects exist; the sensors then capture after
+every control step, and :meth:`TactileTask.reset_tactile` zeroes them at an episode's start.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from ttp_rl.envs.task_spec import SensorSpec, TaskSpec
+
+__all__ = ["TactileTask"]
+
+
+class TactileTask:
+    """Mixin of a tactile ManiSkill task (before ``BaseEnv`` in the bases).
+
+    ``tactile_sensors`` (:class:`~ttp_rl.envs.sensors.TactileSensors`) is what
+    :class:`~ttp_rl.envs.env.ManiSkillTactileEnv` reads; ``instruction`` is the declaration's.
+    """
+
+    task_spec: ClassVar[TaskSpec]
+
+    @property
+    def instruction(self) -> str:
+        return self.task_spec.instruction
+
+    def sensor_specs(self) -> tuple[SensorSpec, ...]:
+        """The sensors to build (the declaration's; a task may apply its keyword arguments)."""
+        return self.task_spec.sensors
+
+    def load_tactile(self) -> None:
+        """Build the declared sensors (in ``_load_scene``, after the robot is loaded)."""
+        from ttp_rl.envs.sensors import TactileSensors
+
+        self.tactile_sensors = TactileSensors(
+            self.sensor_specs(), self.scene, self.agent, control_dt=1.0 / self.control_freq,
+            gravity=tuple(float(g) for g in self.sim_config.scene_config.gravity))
+
+    def reset_tactile(self, options: dict | None) -> None:
+        """Zero the readings (``options["tactile_seed"]`` reseeds the noise)."""
+        self.tactile_sensors.reset(seed=None if options is None else options.get("tactile_seed"))
+
+    def _after_control_step(self):
+        self.tactile_sensors.capture()
