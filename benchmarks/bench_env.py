@@ -145,7 +145,7 @@ def bench_tactile(env, steps: int, seed: int) -> dict:
     }
 
 
-def run(obs_mode: str, steps: int, repeats: int, seed: int) -> dict:
+def run(obs_mode: str, steps: int, repeats: int, seed: int, fast_step: bool = False) -> dict:
     import gymnasium as gym
 
     from ttp_rl.envs import ManiSkillTactileEnv
@@ -159,6 +159,7 @@ def run(obs_mode: str, steps: int, repeats: int, seed: int) -> dict:
         control_mode=COMMON["control_mode"],
         max_episode_steps=EPISODE_STEPS,
         env_kwargs={"robot_uids": COMMON["robot_uids"]},
+        fast_step=fast_step,
     )
     # warm-up (first steps allocate)
     bench_plugcharger(ref, min(steps, 20), seed)
@@ -205,15 +206,18 @@ def main(argv=None) -> dict:
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--no-camera", action="store_true", help="skip the camera figures")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fast-step", action="store_true",
+                        help="ManiSkillTactileEnv(fast_step=True): its own step path on "
+                             "tensordict's internals (default: TorchRL's public one)")
     args = parser.parse_args(argv)
     steps = args.steps or (300 if args.quick else 2000)
     cam_steps = args.camera_steps or (15 if args.quick else 100)
     repeats = args.repeats or (3 if args.quick else 5)
     torch.set_num_threads(1)
-    result = run("state", steps, repeats, args.seed)
+    result = run("state", steps, repeats, args.seed, args.fast_step)
     print("state:", result, flush=True)
     if not args.no_camera:
-        result["camera"] = run("rgb", cam_steps, max(1, repeats - 1), args.seed)
+        result["camera"] = run("rgb", cam_steps, max(1, repeats - 1), args.seed, args.fast_step)
         print("camera:", result["camera"], flush=True)
     from ttp_rl.train.precision import cpu_info
 

@@ -21,6 +21,40 @@ def env():
     e.close()
 
 
+@pytest.fixture(scope="module")
+def fast_env():
+    """The env with its own step path on tensordict's internals (``fast_step=True``)."""
+    from ttp_rl.envs import ManiSkillTactileEnv
+
+    e = ManiSkillTactileEnv("TactilePlugIn-v1", fast_step=True)
+    yield e
+    e.close()
+
+
+def test_fast_step_rollout_equals_the_public_path(env, fast_env):
+    """The same seeded rollout through TorchRL's public step path and through ``fast_step``:
+    the same keys, shapes, dtypes and values at every step."""
+    outs = []
+    for e in (env, fast_env):
+        e.set_seed(11)
+        actions = torch.Generator().manual_seed(0)
+        td, steps = e.reset(), []
+        for _ in range(6):
+            a = e.action_spec.rand()  # spec draws use torch's global RNG: replaced below
+            a = torch.rand(a.shape, generator=actions) * (e._high - e._low) + e._low
+            out, td = e.step_and_maybe_reset(td.set(keys.ACTION_KEY, a))
+            steps.append(_leaves(out))
+        outs.append(steps)
+    for got, want in zip(*outs, strict=True):
+        assert got.keys() == want.keys()
+        for k, v in got.items():
+            if isinstance(v, torch.Tensor):
+                assert v.dtype == want[k].dtype and v.shape == want[k].shape, k
+                assert torch.equal(v, want[k]), k
+            else:
+                assert v == want[k], k
+
+
 def _hold_action(env) -> torch.Tensor:
     """The native pd_ee_pose action that keeps the tcp where the controller has it now."""
     from ttp_rl.envs.transforms import unified_to_native_action
@@ -191,7 +225,8 @@ def _leaves(td) -> dict:
     }
 
 
-def test_step_mdp_matches_torchrl_generic_one(env):
+def test_step_mdp_matches_torchrl_generic_one(fast_env):
+    env = fast_env
     from tensordict import TensorDict
 
     fast = env._step_mdp
@@ -218,7 +253,8 @@ def test_step_mdp_matches_torchrl_generic_one(env):
         td = out
 
 
-def test_step_mdp_falls_back_on_a_foreign_layout(env):
+def test_step_mdp_falls_back_on_a_foreign_layout(fast_env):
+    env = fast_env
     td = env.reset()
     td.set(("observation", "extra"), torch.zeros(2))  # not in the specs: must be kept
     stepped = env.step(td.set(keys.ACTION_KEY, env.action_spec.rand()))
@@ -227,7 +263,8 @@ def test_step_mdp_falls_back_on_a_foreign_layout(env):
     assert torch.equal(out[keys.STATE_KEY], stepped["next", keys.STATE_KEY])
 
 
-def test_fast_step_matches_torchrl_step(env):
+def test_fast_step_matches_torchrl_step(fast_env):
+    env = fast_env
     """ManiSkillTactileEnv.step (its common case done directly) = TorchRL's EnvBase.step, on
     the same ``_step`` output."""
     from torchrl.envs import EnvBase
@@ -255,7 +292,8 @@ def test_fast_step_matches_torchrl_step(env):
     assert int(fast["next", keys.ACTION_CLIP_COUNT_KEY]) == 1
 
 
-def test_fast_step_falls_back_to_torchrl(env):
+def test_fast_step_falls_back_to_torchrl(fast_env):
+    env = fast_env
     td = env.reset()
     td.set("_step", torch.tensor(True))  # a partial step: TorchRL's own handling
     out = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))
@@ -269,7 +307,8 @@ def test_fast_step_falls_back_to_torchrl(env):
         env.run_type_checks = False
 
 
-def test_any_done_writes_the_reset_flag(env):
+def test_any_done_writes_the_reset_flag(fast_env):
+    env = fast_env
     td = env.reset()
     assert env.any_done(td) is False and "_reset" not in td.keys()
     td.set("done", torch.tensor([True]))

@@ -78,6 +78,7 @@ from ttp_rl.envs.env_state import (
 from ttp_rl.envs.step_mdp import (
     OwnLayoutStepMDP,
     new_tensordict,
+    public_tensordict,
     own_layout_any_done,
     own_layout_get,
     own_layout_step,
@@ -112,6 +113,10 @@ class ManiSkillTactileEnv(EnvBase):
             ~0.25 s here, against ~7 ms), so an episode depends on its seed alone. Otherwise
             PhysX keeps float-level state from earlier episodes: the same seed gives the same
             initial state, but trajectories part by ~1e-6 once contact starts.
+        fast_step: build the step's TensorDicts and run TorchRL's ``step`` / ``step_mdp`` /
+            ``any_done`` by this env's own code on tensordict 0.14's internals
+            (:mod:`ttp_rl.envs.step_mdp`; the same results, tested against the public path).
+            Off by default: TorchRL's and tensordict's public API.
         device: torch device of the outputs (the simulator runs on the CPU).
 
     Examples:
@@ -136,11 +141,14 @@ class ManiSkillTactileEnv(EnvBase):
         env_kwargs: dict | None = None,
         seed: int = 0,
         reconfigure_on_reset: bool = False,
+        fast_step: bool = False,
         device: torch.device | str = "cpu",
     ) -> None:
         if obs_mode not in ("state", "rgb"):
             raise ValueError(f"obs_mode must be 'state' or 'rgb', got {obs_mode!r}")
         super().__init__(device=device, batch_size=torch.Size([]))
+        self.fast_step = bool(fast_step)
+        self._new_td = new_tensordict if self.fast_step else public_tensordict
         from ttp_rl.envs.tasks import task_module
 
         task_module(env_id)  # registers it; ensures Vulkan and the asset settings
@@ -274,14 +282,14 @@ class ManiSkillTactileEnv(EnvBase):
                         tactile[hand] = proj.numpy()
                 native[uid] = field
                 ep.last_fields[uid] = field
-            obs[NATIVE] = new_tensordict(native, EMPTY, self.device)
+            obs[NATIVE] = self._new_td(native, EMPTY, self.device)
         obs[TACTILE] = torch.from_numpy(tactile)
         if self.obs_mode == "rgb":
             data = self.ms_env.get_obs(info)["sensor_data"]
             imgs = [cam["rgb"][0].permute(2, 0, 1) for cam in data.values()]  # [3, H, W] each
             obs[IMAGE] = torch.stack(imgs)  # [V, 3, H, W]
         ep.last_state = state
-        return new_tensordict(obs, EMPTY, self.device), finite
+        return self._new_td(obs, EMPTY, self.device), finite
 
     def _pack(self, obs, info_out: dict, reward, done, terminated, truncated):
         """The step's / reset's output TensorDict (``info_out``: the task's entries and the fault
@@ -297,14 +305,14 @@ class ManiSkillTactileEnv(EnvBase):
             OBS: obs,
             keys.INSTRUCTION_KEY: self._instruction_data,  # immutable, shared by every step
             keys.EMBODIMENT_KEY: self._embodiment_tensor,
-            keys.ENV_INFO_KEY: new_tensordict(info_out, EMPTY, device),
+            keys.ENV_INFO_KEY: self._new_td(info_out, EMPTY, device),
             "done": torch.from_numpy(np.array([done])),  # [1] bool
             "terminated": torch.from_numpy(np.array([terminated])),
             "truncated": torch.from_numpy(np.array([truncated])),
         }
         if reward is not None:
             source["reward"] = torch.from_numpy(np.array([reward], np.float32))  # [1]
-        return new_tensordict(source, EMPTY, device)
+        return self._new_td(source, EMPTY, device)
 
     # -- EnvBase -----------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
@@ -326,7 +334,8 @@ class ManiSkillTactileEnv(EnvBase):
         return self._pack(obs, info_out, None, False, False, False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = own_layout_get(tensordict, keys.ACTION_KEY)
+        action = (own_layout_get(tensordict, keys.ACTION_KEY) if self.fast_step
+                  else tensordict.get(keys.ACTION_KEY))
         if action.dtype is not torch.float32 or not action.is_cpu:
             action = action.to("cpu", torch.float32)
         u, ep = self.ms_env, self._ep
@@ -381,13 +390,15 @@ class ManiSkillTactileEnv(EnvBase):
         return self._pack(obs, info_out, float(success), done, terminated, truncated)
 
     def step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """TorchRL's ``EnvBase.step``, its common case done directly (:func:`own_layout_step`)."""
-        out = own_layout_step(self, tensordict)
+        """TorchRL's ``EnvBase.step`` (with ``fast_step``: its common case done directly,
+        :func:`own_layout_step`)."""
+        out = own_layout_step(self, tensordict) if self.fast_step else None
         return super().step(tensordict) if out is None else out
 
     def any_done(self, tensordict: TensorDictBase) -> bool:
-        """TorchRL's ``any_done``, this env's flag read directly (:func:`own_layout_any_done`)."""
-        out = own_layout_any_done(tensordict)
+        """TorchRL's ``any_done`` (with ``fast_step``: this env's flag read directly,
+        :func:`own_layout_any_done`)."""
+        out = own_layout_any_done(tensordict) if self.fast_step else None
         return super().any_done(tensordict) if out is None else out
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
@@ -400,8 +411,10 @@ class ManiSkillTactileEnv(EnvBase):
 
     @property
     def _step_mdp(self):
-        """TorchRL's ``step_mdp`` for this env: :class:`OwnLayoutStepMDP` (cached as TorchRL
-        caches its own while the specs are locked)."""
+        """TorchRL's ``step_mdp`` for this env (with ``fast_step``: :class:`OwnLayoutStepMDP`,
+        cached as TorchRL caches its own while the specs are locked)."""
+        if not self.fast_step:
+            return super()._step_mdp
         if not self.is_spec_locked:
             return OwnLayoutStepMDP(self)
         cache = self.__dict__.setdefault("_cache", {})

@@ -1,5 +1,8 @@
 """TorchRL's per-step machinery specialised to :class:`~ttp_rl.envs.ManiSkillTactileEnv`'s layout.
 
+Used only with ``ManiSkillTactileEnv(fast_step=True)`` (off by default: the env then uses
+TorchRL's and tensordict's public API); tests compare the two paths step by step.
+
 TorchRL's generic ``step_mdp`` walks and copies every key twice per step, about a third of a
 ManiSkill step here; :class:`OwnLayoutStepMDP` builds the same result directly. Likewise
 :func:`own_layout_step` and :func:`own_layout_any_done` do the common case of ``EnvBase.step``
@@ -20,6 +23,7 @@ from torchrl.envs.utils import _StepMDP
 __all__ = [
     "OwnLayoutStepMDP",
     "new_tensordict",
+    "public_tensordict",
     "own_layout_any_done",
     "own_layout_get",
     "own_layout_step",
@@ -48,6 +52,12 @@ def new_tensordict(source: dict, batch_size: torch.Size, device: torch.device | 
     td._batch_size = batch_size
     td._td_dim_names = None
     return td
+
+
+def public_tensordict(source: dict, batch_size: torch.Size, device: torch.device | None):
+    """``TensorDict(source, batch_size=batch_size, device=device)``: :func:`new_tensordict`'s
+    result through tensordict's public constructor (the env's default path)."""
+    return TensorDict(source, batch_size=batch_size, device=device)
 
 
 def own_layout_step(env, tensordict: TensorDictBase) -> TensorDictBase | None:
