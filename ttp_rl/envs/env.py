@@ -78,10 +78,10 @@ from ttp_rl.envs.env_state import (
 from ttp_rl.envs.step_mdp import (
     OwnLayoutStepMDP,
     new_tensordict,
-    public_tensordict,
     own_layout_any_done,
     own_layout_get,
     own_layout_step,
+    public_tensordict,
 )
 
 __all__ = ["ManiSkillTactileEnv"]

@@ -13,7 +13,6 @@ are built as a plain dict.
 
 from __future__ import annotations
 
-
 import numpy as np
 import torch
 from tensordict import TensorDictBase

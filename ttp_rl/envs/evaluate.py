@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
@@ -308,7 +309,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     env_kwargs = {"reconfigure_on_reset": True} if args.reconfigure else None
     report = evaluate_task(args.task, policy=args.policy, episodes=args.episodes, seed=args.seed,
                            split=args.split, env_kwargs=env_kwargs, out_path=args.out)
-    print(json.dumps(summary(report)))
+    sys.stdout.write(json.dumps(summary(report)) + "\n")  # the CLI's result: its last line
     return report
 
 

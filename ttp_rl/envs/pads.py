@@ -31,6 +31,9 @@ class TactilePadConfig:
         grid: ``(rows, cols)`` cells of this pad (``None``: the sensor's ``grid``). Rows run
             along ``v``, columns along ``u`` (:func:`~ttp_rl.envs.gel_pad.pad_grid`).
         name: the pad's name (e.g. an Inspire array's, ``"index_tip"``; ``None``: unnamed).
+        columns_reversed: column 0 at ``+u`` (the columns run along ``-u``): a grid whose
+            columns must run the other way than ``v = normal x u`` allows, e.g. to read the
+            projector's radial-to-ulnar order on a hand whose frames give ulnar-to-radial.
     """
 
     link_name: str
@@ -42,6 +45,7 @@ class TactilePadConfig:
     shape_index: int | None = None
     grid: tuple[int, int] | None = None
     name: str | None = None
+    columns_reversed: bool = False
 
 
 def panda_gel_pads() -> tuple[TactilePadConfig, TactilePadConfig]:

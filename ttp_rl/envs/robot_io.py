@@ -110,7 +110,7 @@ class RobotIO:
         self.root_px = agent.robot.root._objs[0]
         tcp = getattr(agent, "tcp", None)
         self.tcp_px = None if tcp is None else tcp._objs[0]
-        names = [j.name for j in self.robot_px.active_joints]
+        names = [j.name for j in agent.robot.active_joints]  # ManiSkill's names, qpos order
         self._joint_index = {n: i for i, n in enumerate(names)}
 
     def joint_indices(self, names) -> list[int]:

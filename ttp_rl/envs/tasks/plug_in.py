@@ -15,14 +15,14 @@ from ttp_rl.envs.vulkan import check_assets, import_sapien
 
 sapien = import_sapien()
 
+import dataclasses  # noqa: E402
+
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from mani_skill.envs.tasks.tabletop.plug_charger import PlugChargerEnv  # noqa: E402
 from mani_skill.envs.utils import randomization  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
 from mani_skill.utils.structs.pose import Pose  # noqa: E402
-
-import dataclasses  # noqa: E402
 
 from ttp_rl.envs.env_state import all_finite  # noqa: E402
 from ttp_rl.envs.pads import panda_gel_pads  # noqa: E402
