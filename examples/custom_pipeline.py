@@ -17,7 +17,7 @@ What each line builds:
 
 The policy here is untrained and acts in the raw unified space. A trained one also needs its
 normalisers around it (normalise the state, denormalise the chunk): see
-``recipes/posttrain_plugin.py``'s ``make_env_actor``, which also keeps the privileged
+:func:`ttp_rl.envs.actor.make_env_actor`, which also keeps the privileged
 ``("info", ...)`` entries away from the policy.
 """
 

@@ -27,13 +27,31 @@ def config_keys(cfg: DictConfig, prefix: str = "") -> list[tuple[str, bool]]:
     return out
 
 
+def _compose(config_file: Path, argv: list[str]) -> DictConfig:
+    """The config as Hydra composes it (its defaults list, with the config groups that ``argv``
+    selects, e.g. ``task=SoftHard``); a config without a defaults list is read as is."""
+    cfg = OmegaConf.load(config_file)
+    if "defaults" not in cfg:
+        return cfg
+    from hydra import compose, initialize_config_dir
+
+    root = config_file.parent
+    groups = [a for a in argv if "=" in a and not a.startswith(("-", "+", "~"))
+              and (root / a.split("=", 1)[0]).is_dir()]
+    with initialize_config_dir(str(root.resolve()), version_base=None):
+        try:
+            return compose(config_file.stem, overrides=groups)
+        except Exception as err:  # an unknown group option: Hydra's message lists the options
+            sys.exit(f"{err}\n(config groups are the folders of {root})")
+
+
 def check_overrides(argv: list[str], config_file: Path) -> None:
     """Exit with a clear message if an override names a key the config does not have.
 
     ``+key=value`` (Hydra's "add"), ``~key`` (delete) and ``hydra.*`` / ``--flags`` are left to
     Hydra.
     """
-    cfg = OmegaConf.load(config_file)
+    cfg = _compose(Path(config_file), argv)
     pairs = config_keys(cfg)
     known = {k for k, _ in pairs}
     leaves = [k for k, leaf in pairs if leaf]

@@ -3,13 +3,10 @@
 - :func:`resolve_init` turns the recipe's ``init`` (``auto`` | ``none`` | a path) into a checkpoint
   folder; ``auto`` takes the newest ``<pretrain.search_dir>/*/checkpoints`` and, when there is
   none, runs a short pre-training there with :func:`pretrain_bc.run` (recorded in metrics.json).
-- :func:`load_pretrained` copies the checkpoint's weights into a post-training policy by name and
-  shape. Architecture fields that change parameter shapes (width, depth, ...) must match: a clear
-  error names the differing fields. The chunk / history positional embeddings (``*.pos``
-  ``[1, K, W]``) are adapted explicitly: the first ``min(K_old, K_new)`` positions are kept, the
-  rest keep their fresh initialisation. For the tactile-blind variant, the experts' stacked
-  parameters ``[E=2, ...]`` keep their action slice ``e = 0`` (the tactile expert and MPG are
-  dropped). Every adapted, dropped or missing parameter is logged and returned.
+
+Loading the checkpoint's weights into the post-training policy is the library's
+(:func:`ttp_rl.train.pretrained.load_pretrained`); this module only decides which checkpoint, and
+runs ``pretrain_bc.py`` when there is none.
 """
 
 from __future__ import annotations
@@ -18,17 +15,11 @@ import logging
 import time
 from pathlib import Path
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["ARCH_FIELDS", "find_checkpoint", "resolve_init", "load_pretrained"]
+__all__ = ["find_checkpoint", "resolve_init"]
 
-log = logging.getLogger("posttrain_plugin")
-
-#: TTPConfig fields that fix parameter shapes (chunk / history only size positional embeddings).
-ARCH_FIELDS = ("width", "depth", "heads", "kv_heads", "head_dim", "mlp_hidden", "expert_width",
-               "expert_mlp_hidden", "image_size", "patch_size", "num_views", "max_text_len",
-               "vocab_size", "understanding", "mpg_dim", "mpg_projections")
+log = logging.getLogger("posttrain")
 
 
 def find_checkpoint(search_dir: str | Path) -> Path | None:
@@ -85,75 +76,3 @@ def resolve_init(cfg: DictConfig) -> tuple[Path | None, dict]:
                          "checkpoint folder (no checkpoints/, latest or state.json there); "
                          "use init=auto or init=none")
     return path, {"mode": "path", "checkpoint": str(path)}
-
-
-def _pretrain_config(saved: dict):
-    import pretrain_bc
-
-    if "config" not in saved:
-        raise ValueError("the checkpoint's state.json has no extra_state.config (not written by "
-                         "recipes/pretrain_bc.py)")
-    return pretrain_bc._model_config(OmegaConf.create(saved["config"]))
-
-
-def load_pretrained(policy: torch.nn.Module, checkpoint: str | Path, *, config) -> dict:
-    """Load a pre-training checkpoint into ``policy`` (built from ``config``, a TTPConfig).
-
-    ``checkpoint`` is a pretrain_bc run directory, its ``checkpoints/`` folder or one checkpoint.
-
-    Returns ``{"checkpoint", "step", "loaded", "adapted", "dropped", "missing"}`` (names and
-    notes); raises ``ValueError`` naming the architecture fields that differ.
-    """
-    from ttp_rl.train.checkpoint import load_checkpoint
-
-    checkpoint = Path(checkpoint)
-    if (checkpoint / "checkpoints").is_dir():  # a pretrain_bc run directory
-        checkpoint = checkpoint / "checkpoints"
-    ck = load_checkpoint(checkpoint)
-    old = _pretrain_config(ck.state.get("extra_state", {}))
-    diff = {f: (getattr(old, f), getattr(config, f)) for f in ARCH_FIELDS
-            if getattr(old, f) != getattr(config, f)}
-    if diff:
-        pretty = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in diff.items())
-        raise ValueError(f"{ck.path}: the pre-training model's architecture differs ({pretty}); "
-                         "set model.* to the checkpoint's values or use init=none")
-    own = policy.state_dict()
-    state, adapted, dropped = {}, [], []
-    for name, value in ck.model.items():
-        if name not in own:
-            dropped.append(name)
-            continue
-        target = own[name]
-        if value.shape == target.shape:
-            state[name] = value
-        elif name.endswith(".pos") and value.ndim == 3 and value.shape[::2] == target.shape[::2]:
-            keep = min(value.shape[1], target.shape[1])
-            new = target.clone()  # [1, K_new, W]
-            new[:, :keep] = value[:, :keep]
-            state[name] = new
-            rest = target.shape[1] - keep
-            adapted.append(f"{name}: {list(value.shape)} -> {list(target.shape)}, first {keep} "
-                           f"positions kept" + (f", {rest} re-initialised" if rest else ""))
-        elif (".experts." in name and value.shape[0] == 2 and target.shape[0] == 1
-              and value.shape[1:] == target.shape[1:]):
-            state[name] = value[:1].clone()  # stacked experts [E, ...]: e = 0 is the action one
-            adapted.append(f"{name}: {list(value.shape)} -> {list(target.shape)}, the action "
-                           "expert kept, the tactile expert dropped")
-        else:
-            raise ValueError(f"{ck.path}: parameter {name!r} is {list(value.shape)} in the "
-                             f"checkpoint but {list(target.shape)} here; only positional "
-                             "embeddings ('*.pos') of the chunk / history are adapted")
-    missing = [name for name in own if name not in state]
-    policy.load_state_dict({**own, **state})
-    for note in adapted:
-        log.info("init: adapted %s", note)
-    if dropped:
-        log.info("init: %d checkpoint tensors have no place in this model (dropped): %s",
-                 len(dropped), ", ".join(dropped))
-    if missing:
-        log.info("init: %d parameters not in the checkpoint keep their initialisation: %s",
-                 len(missing), ", ".join(missing))
-    log.info("init: loaded %d tensors from %s (pre-training step %d, chunk %d -> %d)",
-             len(state), ck.path, ck.step, old.chunk, config.chunk)
-    return {"checkpoint": str(ck.path), "step": ck.step, "loaded": len(state),
-            "adapted": adapted, "dropped": dropped, "missing": missing}

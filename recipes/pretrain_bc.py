@@ -66,18 +66,9 @@ def _dataset_root(cfg: DictConfig) -> Path:
 
 
 def _model_config(cfg: DictConfig):
-    from ttp_rl.modules import get_config
+    from ttp_rl.train.pretrained import config_from_recipe
 
-    m = cfg.model
-    sizes = {k: m[k] for k in ("width", "expert_width", "depth", "patch_size")
-             if m.get(k) is not None}
-    # a checkpoint written before tactile_residual existed trained the paper's absolute form
-    return get_config(m.preset, **sizes, mpg=m.mpg, tactile_expert=m.tactile_expert,
-                      tactile_residual=m.get("tactile_residual", False),
-                      num_denoise_steps=m.num_denoise_steps, max_text_len=m.max_text_len,
-                      time_distribution=m.time_distribution,
-                      understanding=m.understanding, vlm_path=m.vlm_path, chunk=cfg.data.chunk,
-                      history=cfg.data.history)
+    return config_from_recipe(OmegaConf.to_container(cfg, resolve=True))
 
 
 def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
@@ -288,7 +279,7 @@ def run(cfg: DictConfig) -> dict:
             log_every=t.log_every, logger=logger, resume=cfg.resume,
             extra_tensors=lambda: extra,
             extra_state={"model": saved_model, "config": OmegaConf.to_container(cfg, resolve=True),
-                         "budget": sized.as_dict()},
+                         "ttp_config": dataclasses.asdict(config), "budget": sized.as_dict()},
             check_compatible=check_compatible, find_unused_parameters=t.find_unused_parameters,
         )
     except TrainingDiverged as e:

@@ -15,36 +15,13 @@ import argparse
 import logging
 from pathlib import Path
 
-import numpy as np
-
 from ttp_rl import keys
-
-
-def episode_frames(ep, *, camera: str | None) -> dict[str, np.ndarray]:
-    """One collected episode ``[T]`` -> the writer's feature name -> ``[T, ...]`` arrays."""
-    from ttp_rl.data import lerobot_format as lf
-
-    tactile = ep.get(keys.TACTILE_KEY).numpy()  # [T, hands, 351]
-    available = ep.get(keys.TACTILE_AVAILABLE_KEY).numpy()  # [T, hands]
-    mask = ep.get(keys.STATE_MASK_KEY).numpy()
-    frames = {
-        lf.STATE: ep.get(keys.STATE_KEY).numpy(),
-        lf.STATE_MASK: mask,
-        lf.ACTION: ep.get(keys.ACTION_KEY).numpy(),
-        lf.ACTION_MASK: mask,
-        lf.TACTILE_AVAILABLE: available,
-    }
-    for i, hand in enumerate(keys.HAND_NAMES):
-        frames[lf.TACTILE_BY_HAND[hand]] = tactile[:, i]
-    if camera is not None:
-        img = ep.get(keys.IMAGE_KEY)[:, 0]  # [T, 3, H, W], the first view
-        frames[lf.image_feature(camera)] = img.permute(0, 2, 3, 1).contiguous().numpy()
-    return frames
 
 
 def main(argv: list[str] | None = None) -> Path:
     from ttp_rl.data.lerobot_format import tactile_features
     from ttp_rl.data.writer import LeRobotWriter
+    from ttp_rl.envs.demo_cache import episode_frames
     from ttp_rl.envs.demos import collect_episodes
     from ttp_rl.envs.experts.plug_in import PlugInExpert
 
@@ -76,7 +53,7 @@ def main(argv: list[str] | None = None) -> Path:
     for ep in eps:
         task = ep.get_non_tensor(keys.INSTRUCTION_KEY)
         task = task[0] if isinstance(task, list) else task
-        writer.add_episode(episode_frames(ep, camera=camera), task=str(task))
+        writer.add_episode(episode_frames(ep, tuple(cams)), task=str(task))
     root = writer.finalize()
     print(f"wrote {len(eps)} episodes to {root}")
     return root

@@ -1,5 +1,6 @@
-"""recipes/posttrain_plugin.py: checkpoint loading, the tactile-blind actor, tiny end-to-end runs,
-and the custom-pipeline example."""
+"""recipes/posttrain_plugin.py (the generic recipes/posttrain.py with task=PlugIn): checkpoint
+loading (ttp_rl.train.pretrained), the tactile-blind actor (ttp_rl.envs.actor), tiny end-to-end
+runs, and the custom-pipeline example."""
 
 import json
 import subprocess
@@ -16,7 +17,10 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "recipes"))
 
 import _posttrain_init  # noqa: E402
+import posttrain  # noqa: E402
 import posttrain_plugin  # noqa: E402
+
+from ttp_rl.train.pretrained import load_pretrained  # noqa: E402
 
 METRIC_FIELDS = ("id_success", "ood_success", "expert_id_success", "expert_ood_success",
                  "episodes_per_split", "wall_s")
@@ -43,11 +47,14 @@ def _pretrain_checkpoint(root: Path, *, chunk: int = 32, **model_changes) -> Pat
 
 
 def _post_config(tactile: bool = True, **changes):
-    cfg = OmegaConf.load(posttrain_plugin.CONFIG_DIR / "posttrain_plugin.yaml")
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(posttrain_plugin.CONFIG_DIR), version_base=None):
+        cfg = compose("posttrain_plugin")
     cfg.tactile = tactile
     for k, v in changes.items():
         OmegaConf.update(cfg, k, v, merge=False)
-    return posttrain_plugin._model_config(cfg)
+    return posttrain.model_config(cfg)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +69,7 @@ def test_load_pretrained_adapts_chunk_positions(checkpoint):
     config = _post_config()
     assert config.chunk == 24
     policy = make_ttp_policy(config)
-    report = _posttrain_init.load_pretrained(policy, checkpoint / "checkpoints", config=config)
+    report = load_pretrained(policy, checkpoint / "checkpoints", config=config)
     assert report["step"] == 7 and not report["dropped"] and not report["missing"]
     assert len(report["adapted"]) == 2  # the action and tactile chunk positions, 32 -> 24
     saved = load_checkpoint(checkpoint / "checkpoints").model
@@ -80,7 +87,7 @@ def test_load_pretrained_blind_drops_tactile_expert(checkpoint):
 
     config = _post_config(tactile=False)
     policy = make_ttp_policy(config)
-    report = _posttrain_init.load_pretrained(policy, checkpoint, config=config)
+    report = load_pretrained(policy, checkpoint, config=config)
     assert report["dropped"] and all(("tactile" in n or "mpg" in n) for n in report["dropped"])
     assert not report["missing"]
     stacked = [a for a in report["adapted"] if "tactile expert dropped" in a]
@@ -92,7 +99,7 @@ def test_load_pretrained_architecture_mismatch_names_fields(checkpoint):
 
     config = _post_config(**{"model.max_text_len": 48})
     with pytest.raises(ValueError, match="max_text_len: checkpoint 64 vs now 48"):
-        _posttrain_init.load_pretrained(make_ttp_policy(config), checkpoint, config=config)
+        load_pretrained(make_ttp_policy(config), checkpoint, config=config)
 
 
 def test_resolve_init(tmp_path, checkpoint):
@@ -110,6 +117,7 @@ def test_resolve_init(tmp_path, checkpoint):
 
 
 def test_env_actor_blind_ignores_touch():
+    from ttp_rl.envs.actor import EnvActor
     from ttp_rl.modules import get_config, make_ttp_policy
     from ttp_rl.modules.fake import make_fake_batch
     from ttp_rl.spaces import EMBODIMENTS, Normalizer
@@ -127,7 +135,7 @@ def test_env_actor_blind_ignores_touch():
     touched.set(keys.TACTILE_AVAILABLE_KEY, torch.ones(2, 2, dtype=torch.bool))
 
     def chunks(tactile: bool):
-        actor = posttrain_plugin._env_actor_class()(
+        actor = EnvActor(
             policy, state_normalizer=ident, action_normalizer=ident, tactile=tactile,
             autocast_dtype=None)
         # the privileged info the expert reads is not among the policy's inputs

@@ -114,6 +114,8 @@ class TaskSpec:
         control_mode: the controller its unified actions drive.
         expert: the scripted expert as ``"module:Class"`` (a TensorDict module writing the
             unified action; built with keyword arguments ``seed`` and ``embodiment``).
+        cameras: the task's cameras, in the order of the image stack (their dataset names).
+        control_freq: control steps per second (the demos' fps).
         category: the paper's task category (``"fine-grained"``, ``"contact-rich & fragile"``,
             ``"vision defect"``).
         paper_task: the paper's task it ports.
@@ -130,6 +132,8 @@ class TaskSpec:
     touch_info: tuple[str, ...] = ()
     control_mode: str = "pd_ee_pose"
     expert: str | None = None
+    cameras: tuple[str, ...] = ("base_camera",)
+    control_freq: int = 20
     category: str = ""
     paper_task: str = ""
 

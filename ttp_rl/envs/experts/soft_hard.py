@@ -58,17 +58,18 @@ class SoftHardExpert(TensorDictModuleBase):
         gap: the leading edge's clearance from the object's nominal side before pushing (m).
         overshoot: how far past the box centre the object's nominal centre is pushed (m).
         max_step: largest tcp translation per step (m).
+        push_speed: tcp translation per step while pushing (m).
         seed: unused (the expert is deterministic), kept for the task's expert interface.
         embodiment: the embodiment whose unified state / action it uses.
         sensor: the cell-array sensor's uid.
     """
 
     def __init__(self, *, press_pitch: float = 0.19, press_offset: float = -0.015,
-                 descend_speed: float = 2.0e-3, contact_counts: float = 100.0,
-                 press_depth: float = 5.0e-3, hold_steps: int = 4, hard_counts: float = 1200.0,
+                 descend_speed: float = 3.0e-3, contact_counts: float = 100.0,
+                 press_depth: float = 4.0e-3, hold_steps: int = 3, hard_counts: float = 1200.0,
                  push_height: float = 0.0, reach: tuple[float, float] = (0.124, 0.042),
                  gap: float = 0.02, overshoot: float = 0.04,
-                 max_step: float = 0.015, seed: int = 0, embodiment: str = "franka_inspire",
+                 max_step: float = 0.025, push_speed: float = 0.015, seed: int = 0, embodiment: str = "franka_inspire",
                  sensor: str = "inspire_right") -> None:
         super().__init__()
         from ttp_rl.envs.tasks.soft_hard import BIN_OFFSETS, NOMINAL_XY, SoftHardEnv
@@ -87,6 +88,7 @@ class SoftHardExpert(TensorDictModuleBase):
         self.hard_counts, self.push_height = float(hard_counts), float(push_height)
         self.reach, self.gap = (float(reach[0]), float(reach[1])), float(gap)
         self.overshoot, self.max_step = float(overshoot), float(max_step)
+        self.push_speed = float(push_speed)
         self.native_key = keys.tactile_native_key(sensor)
         self._pos, self._rot = slot("eef_position"), slot("eef_rotation")
         self._hand = slot("dexhand_position")
@@ -124,7 +126,7 @@ class SoftHardExpert(TensorDictModuleBase):
         """One env's next tcp target (root frame) and pitch, advancing its phase."""
         s = self.state_
         ox, oy = self.obj
-        hover_z = self.max_height + 0.02 - PALM_ABOVE_TCP
+        hover_z = self.max_height + 0.01 - PALM_ABOVE_TCP
         push_z = self.push_height
         phase = s["phase"][i]
         px = ox + self.press_offset
@@ -181,7 +183,7 @@ class SoftHardExpert(TensorDictModuleBase):
             goal = [*end, push_z]
             if _near(tcp, goal, 4e-3):
                 s["phase"][i] = _DONE
-            return self._toward(tcp, goal, 0.01), 0.0
+            return self._toward(tcp, goal, self.push_speed), 0.0
         return self._toward(tcp, [*end, hover_z]), 0.0
 
     def _toward(self, tcp: list[float], goal: list[float], step: float | None = None) -> list[float]:

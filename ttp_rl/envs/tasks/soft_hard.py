@@ -37,8 +37,8 @@ SOFT_HARD = TaskSpec(
     ood_env_id="SoftHardOOD-v1",
     embodiment="franka_inspire",
     robots=(RobotSpec("panda_inspire_right"),),
-    instruction="press the object, then push it into the far box if it is soft and into the "
-                "right box if it is hard",
+    # 61 bytes: fits the tiny model's 64 text tokens with its begin / end tokens
+    instruction="push the object to the far box if soft, the right box if hard",
     # 1 MPa full scale: a hard press (~10-30 N on a few palm cells) stays below saturation
     sensors=(SensorSpec("inspire_right", kind="inspire_piezo", pads=inspire_cell_arrays("right"),
                         hand="right", options={"max_pressure": 1.0e6}),),
@@ -61,7 +61,7 @@ TOP_MASS, BASE_DENSITY = 0.02, 400.0  # kg; kg/m^3 of the bottom body
 _COLOR = (0.85, 0.62, 0.35, 1.0)  # one colour for soft and hard
 
 
-@register_env("SoftHard-v1", max_episode_steps=200)
+@register_env("SoftHard-v1", max_episode_steps=150)
 class SoftHardEnv(TactileTask, BaseEnv):
     """
     **Task Description:**
@@ -264,7 +264,7 @@ class SoftHardEnv(TactileTask, BaseEnv):
         return dict(tcp_pose=self.agent.tcp.pose.raw_pose)
 
 
-@register_env("SoftHardOOD-v1", max_episode_steps=200)
+@register_env("SoftHardOOD-v1", max_episode_steps=150)
 class SoftHardOODEnv(SoftHardEnv):
     """SoftHard-v1's out-of-distribution split: unseen shapes (cylinders) and stiffness values
     (soft 350-500 N/m, hard 2500-4000 N/m; the paper: unseen soft and hard objects)."""

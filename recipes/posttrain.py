@@ -1,0 +1,286 @@
+"""Post-training of TTP on any registered simulated task, evaluated ID and OOD.
+
+    python recipes/posttrain.py task=SoftHard                  # pre-trained init (init=auto)
+    python recipes/posttrain.py task=SoftHard tactile=false    # the tactile-blind variant
+    python recipes/posttrain.py task=PlugIn init=none          # "w/o pre-training"
+    python recipes/posttrain.py task=PlugIn task.env.clearance=2.0e-4
+
+One config per task under ``recipes/config/task/`` (its camera, episode length, the task's and
+the expert's keyword arguments, demo and evaluation episode counts); the task's declaration
+(:func:`ttp_rl.envs.tasks.get_task`) gives its splits, instruction, expert and metrics. The
+recipe reads the config and calls the library: the expert's demos, cached
+(:func:`ttp_rl.envs.demo_cache.ensure_demos`), a TTP policy initialised from a pre-training
+checkpoint (:mod:`_posttrain_init`, :func:`ttp_rl.train.pretrained.load_pretrained`), the
+training loop :func:`ttp_rl.train.trainer.train` with the paper's post-training settings
+(real-robot column: chunk 24, history 4, stride 4), and
+:func:`ttp_rl.envs.evaluate.evaluate_policy` of the env actor
+(:func:`ttp_rl.envs.actor.make_env_actor`) on the ID and OOD splits.
+``<run_dir>/metrics.json`` holds ``id_success``, ``ood_success``, ``expert_id_success``,
+``expert_ood_success``, ``episodes_per_split``, ``wall_s`` and the details (init, intervals,
+demo cache, evaluation).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _config_check import check_overrides  # noqa: E402
+from _posttrain_init import resolve_init  # noqa: E402
+
+log = logging.getLogger("posttrain")
+CONFIG_DIR = Path(__file__).resolve().parent / "config"
+
+#: unified slots whose action chunk is learnt relative to the current state (openpi-style delta
+#: actions): the chunk of absolute tcp targets becomes small offsets from the current pose.
+DELTA_SLOTS = ("eef_position", "eef_rotation")
+#: the action normaliser's scale for dims constant in every demo (the closed gripper): a sample's
+#: error there is scaled down by this instead of passing through at scale 1 (logged).
+CONSTANT_DIM_SCALE = 1.0e-3
+
+
+def env_kwargs(task: DictConfig, *, rgb: bool, history: int, stride: int) -> dict:
+    """Keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env` for the task."""
+    env = OmegaConf.to_container(task.env, resolve=True) if task.get("env") else {}
+    if rgb:
+        env["sensor_configs"] = {"width": int(task.camera_size), "height": int(task.camera_size)}
+    return {"obs_mode": "rgb" if rgb else "state", "history_length": history,
+            "history_stride": stride, "max_episode_steps": int(task.max_episode_steps),
+            "env_kwargs": env}
+
+
+def _expert_kwargs(task: DictConfig) -> dict:
+    return OmegaConf.to_container(task.expert, resolve=True) if task.get("expert") else {}
+
+
+def model_config(cfg: DictConfig):
+    """The post-training TTPConfig (the tactile-blind variant has no MPG nor tactile expert)."""
+    from ttp_rl.modules import get_config
+
+    m = cfg.model
+    return get_config(m.preset, mpg=bool(cfg.tactile), tactile_expert=bool(cfg.tactile),
+                      tactile_residual=m.tactile_residual, num_denoise_steps=m.num_denoise_steps,
+                      max_text_len=m.max_text_len,
+                      time_distribution=m.time_distribution, understanding=m.understanding,
+                      vlm_path=m.vlm_path, chunk=cfg.data.chunk, history=cfg.data.history)
+
+
+def delta_dims(enabled: bool) -> torch.Tensor:
+    """bool ``[200]``: the unified dims of :data:`DELTA_SLOTS` (none when disabled), for
+    :func:`ttp_rl.spaces.delta.to_delta` / :func:`~ttp_rl.spaces.delta.from_delta`. Only the
+    eef pose is made relative here: the hand / gripper command stays absolute."""
+    from ttp_rl.spaces.action import slot
+
+    mask = torch.zeros(200, dtype=torch.bool)
+    if enabled:
+        for n in DELTA_SLOTS:
+            mask[slot(n)] = True
+    return mask
+
+
+def _fit_chunk_normalizer(ds, dims: torch.Tensor, mode: str):
+    """Fit the action normaliser on the training chunks (as the loss sees them: deltas on
+    ``dims``, padded steps excluded); constant dims get :data:`CONSTANT_DIM_SCALE`."""
+    from ttp_rl.data.normalization import fit_chunk_normalizer
+
+    norm, x, m, e = fit_chunk_normalizer(ds, mode=mode, delta=dims)
+    used = m.any(0)
+    span = torch.where(m, x, torch.nan)
+    const = used & ((span.nan_to_num(-torch.inf).amax(0) - span.nan_to_num(torch.inf).amin(0))
+                    < 1e-6)
+    if const.any():
+        for emb in torch.unique(e).tolist():
+            norm.scale[emb, const] = CONSTANT_DIM_SCALE
+        log.info("action dims %s are constant in the demos: held at their value (scale %g)",
+                 torch.nonzero(const).reshape(-1).tolist(), CONSTANT_DIM_SCALE)
+    return norm
+
+
+def _rate(report: dict, split: str) -> float | None:
+    split = report["splits"].get(split)
+    return None if split is None else float(split["success_rate"]["mean"])
+
+
+def _summary(m: dict) -> str:
+    def row(name, a, b):
+        fmt = lambda v: f"{'-':>10}" if v is None else f"{v:10.2f}"  # noqa: E731
+        return f"{name:<22}{fmt(a)}{fmt(b)}"
+
+    rows = [f"{'':<22}{'ID':>10}{'OOD':>10}",
+            row("TTP (post-trained)", m["id_success"], m["ood_success"])]
+    if m.get("expert_id_success") is not None:
+        rows.append(row("scripted expert", m["expert_id_success"], m["expert_ood_success"]))
+    rows.append(f"task {m['task']['name']}, episodes per split {m['episodes_per_split']}, init "
+                f"{m['init']['mode']}, tactile {m['tactile']}, wall time {m['wall_s']:.0f} s")
+    return "\n".join(rows)
+
+
+def run(cfg: DictConfig) -> dict:
+    """Post-train and evaluate from a composed config; returns the metrics.json content."""
+    t0 = time.perf_counter()
+    from ttp_rl import keys
+    from ttp_rl.data.normalization import fit_state_normalizer
+    from ttp_rl.data.samples import TactileChunkDataset, collate_batch
+    from ttp_rl.envs.actor import make_env_actor, mask_tactile
+    from ttp_rl.envs.demo_cache import ensure_demos, expert_report
+    from ttp_rl.envs.evaluate import evaluate_policy
+    from ttp_rl.envs.tasks import get_task
+    from ttp_rl.modules import make_ttp_policy
+    from ttp_rl.objectives.flow_matching import FlowMatchingLoss
+    from ttp_rl.spaces.delta import to_delta
+    from ttp_rl.train.data_order import ResumableBatchOrder
+    from ttp_rl.train.distributed import init_distributed
+    from ttp_rl.train.precision import resolve_precision
+    from ttp_rl.train.pretrained import load_pretrained
+    from ttp_rl.train.trainer import TrainingDiverged, train, warmup_cosine
+
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    info = init_distributed(device=cfg.device)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    if cfg.deterministic:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+    task, d, t, e = cfg.task, cfg.data, cfg.train, cfg.eval
+    try:
+        spec = get_task(task.name)
+    except KeyError as err:
+        raise SystemExit(f"task={task.name!r}: {err.args[0]}") from None
+
+    # 1. initialisation (may run a short pre-training) and demos
+    checkpoint, init = resolve_init(cfg)
+    t_demo = time.perf_counter()
+    root, reused = ensure_demos(spec.name, episodes=cfg.demos.episodes, seed=cfg.demos.seed,
+                                env_kwargs=env_kwargs(task, rgb=True, history=0, stride=1),
+                                expert_kwargs=_expert_kwargs(task),
+                                cache_dir=cfg.demos.cache_dir)
+    demo_s = time.perf_counter() - t_demo
+
+    # 2. data and model
+    config = model_config(cfg)
+    if config.image_size != task.camera_size:
+        raise SystemExit(f"task.camera_size={task.camera_size!r} must equal the model's "
+                         f"image_size={config.image_size!r} (frames are not resized in the env)")
+    ds = TactileChunkDataset(root, split="train", chunk=d.chunk, history=d.history,
+                             stride=d.stride, val_fraction=d.val_fraction,
+                             image_size=(config.image_size, config.image_size), seed=cfg.seed)
+    dims = delta_dims(bool(d.delta_actions))
+    norms = {"state": fit_state_normalizer(ds, mode=d.normalization),
+             "action": _fit_chunk_normalizer(ds, dims, d.normalization)}
+
+    def prepare(batch):
+        ids, state = batch.get(keys.EMBODIMENT_KEY), batch.get(keys.STATE_KEY)
+        chunk = to_delta(batch.get(keys.ACTION_CHUNK_KEY), state, dims)
+        batch.set(keys.STATE_KEY, norms["state"].normalize(state, ids))
+        batch.set(keys.ACTION_CHUNK_KEY, norms["action"].normalize(chunk, ids))
+        return batch if cfg.tactile else mask_tactile(batch)
+
+    ds.normalizer = prepare
+    policy = make_ttp_policy(config).to(info.device)
+    init["load"] = load_pretrained(policy, checkpoint, config=config) if checkpoint else None
+    loss = FlowMatchingLoss(policy.velocity_module, lambda_act=t.lambda_act,
+                            lambda_tac=t.lambda_tac, time_distribution=config.time_distribution)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    scheduler = warmup_cosine(optimizer, total_steps=t.steps, warmup_ratio=t.warmup_ratio)
+
+    def batches(start: int):
+        order = ResumableBatchOrder(num_samples=len(ds), batch_size=t.batch_size, seed=cfg.seed,
+                                    start_batch=start)
+        return torch.utils.data.DataLoader(ds, batch_sampler=order, collate_fn=collate_batch,
+                                           num_workers=0)
+
+    from torchrl.record.loggers import get_logger
+
+    logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
+    extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
+    extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
+    precision = resolve_precision(t.bf16, device=info.device)
+    log.info("precision %s: %s", precision.name, precision.reason)
+    bf16 = precision.dtype
+    import dataclasses
+
+    try:
+        result = train(model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
+                       batches=batches, total_steps=t.steps, dist_info=info,
+                       grad_clip=t.grad_clip, autocast_dtype=bf16, run_dir=run_dir,
+                       log_every=t.log_every, logger=logger, extra_tensors=lambda: extra,
+                       extra_state={"config": OmegaConf.to_container(cfg, resolve=True),
+                                    "ttp_config": dataclasses.asdict(config)})
+    except TrainingDiverged as err:
+        raise SystemExit(f"training stopped: {err}") from None
+    policy.eval()
+
+    # 3. evaluation, ID and OOD, on unseen episodes
+    n = int(e.episodes_per_split)
+    kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride)
+    t_eval = time.perf_counter()
+    on_batch = None
+    if cfg.log.rerun:
+        from ttp_rl.viz import log_rollout
+
+        logged: dict[str, int] = {}
+
+        def on_batch(split, batch):  # one recording per collected batch of a split
+            i = logged[split] = logged.get(split, -1) + 1
+            log_rollout(run_dir / "rerun" / f"eval_{split}_{i}.rrd", rollout=batch,
+                        jpeg_quality=90)
+
+    report = evaluate_policy(
+        lambda: make_env_actor(policy, state_normalizer=norms["state"],
+                               action_normalizer=norms["action"], tactile=bool(cfg.tactile),
+                               delta_dims=dims, chunk=d.chunk, replan_interval=e.replan_interval,
+                               autocast_dtype=bf16),
+        splits=spec.splits, episodes=n, seed=e.seed, metrics=spec.metrics, env_kwargs=kwargs,
+        out_path=run_dir / "eval_policy.json", on_batch=on_batch)
+    eval_s = time.perf_counter() - t_eval
+    expert = None
+    if e.expert:
+        state_kwargs = env_kwargs(task, rgb=False, history=d.history, stride=d.stride)
+        expert = expert_report(spec.name, episodes=n, seed=e.seed, env_kwargs=state_kwargs,
+                               expert_kwargs=_expert_kwargs(task), cache_dir=cfg.demos.cache_dir)
+    splits = report["splits"]
+    metrics = {
+        "id_success": _rate(report, "id"), "ood_success": _rate(report, "ood"),
+        "expert_id_success": _rate(expert, "id") if expert else None,
+        "expert_ood_success": _rate(expert, "ood") if expert else None,
+        "episodes_per_split": n, "wall_s": time.perf_counter() - t0,
+        "id_interval": splits["id"]["success_rate"],
+        "ood_interval": splits["ood"]["success_rate"] if "ood" in splits else None,
+        "task": {"name": spec.name, "splits": spec.splits,
+                 "env": OmegaConf.to_container(task.env, resolve=True) if task.get("env") else {},
+                 "expert": _expert_kwargs(task)},
+        "init": init, "tactile": bool(cfg.tactile), "precision": precision.as_dict(),
+        "demos": {"path": str(root), "reused": reused, "episodes": len(ds.episodes),
+                  "samples": len(ds), "collect_s": demo_s},
+        "train": {"steps": result.steps, "wall_s": result.wall_s,
+                  "last": result.history[-1] if result.history else None},
+        "eval_s": eval_s, "eval_seed": int(e.seed), "replan_interval": e.replan_interval,
+        "delta_actions": bool(d.delta_actions),
+    }
+    tmp = run_dir / "metrics.json.tmp"
+    tmp.write_text(json.dumps(metrics, indent=2))
+    os.replace(tmp, run_dir / "metrics.json")
+    print(_summary(metrics))
+    print(f"run directory: {run_dir}")
+    return metrics
+
+
+@hydra.main(config_path="config", config_name="posttrain", version_base=None)
+def main(cfg: DictConfig) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    run(cfg)
+
+
+if __name__ == "__main__":
+    check_overrides(sys.argv[1:], CONFIG_DIR / "posttrain.yaml")
+    main()

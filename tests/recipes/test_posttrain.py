@@ -1,0 +1,56 @@
+"""recipes/posttrain.py: the generic post-training recipe on SoftHard (a tiny end-to-end run),
+and its task config group."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "recipes"))
+
+import posttrain  # noqa: E402
+
+
+def _compose(*overrides):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(posttrain.CONFIG_DIR), version_base=None):
+        return compose("posttrain", overrides=list(overrides))
+
+
+def test_every_task_config_names_a_registered_task():
+    from ttp_rl.envs.tasks import TASKS
+
+    names = sorted(p.stem for p in (posttrain.CONFIG_DIR / "task").glob("*.yaml"))
+    assert names == sorted(TASKS)
+    for name in names:
+        cfg = _compose(f"task={name}")
+        assert cfg.task.name == name and cfg.demos.episodes == cfg.task.demo_episodes
+        assert cfg.eval.episodes_per_split == cfg.task.eval_episodes
+
+
+def test_a_misspelt_override_gets_a_suggestion():
+    from _config_check import check_overrides
+
+    with pytest.raises(SystemExit, match="did you mean 'task.max_episode_steps'"):
+        check_overrides(["task=SoftHard", "task.max_episode_step=3"],
+                        posttrain.CONFIG_DIR / "posttrain.yaml")
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_end_to_end_soft_hard(tmp_path):
+    cfg = _compose("task=SoftHard", f"run_dir={tmp_path / 'run'}",
+                   f"demos.cache_dir={tmp_path / 'demos'}", "demos.episodes=1", "train.steps=2",
+                   "train.batch_size=4", "eval.episodes_per_split=1", "task.max_episode_steps=110",
+                   "init=none", "eval.expert=false")
+    m = posttrain.run(cfg)
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text()) == json.loads(json.dumps(m))
+    assert m["task"]["name"] == "SoftHard" and m["episodes_per_split"] == 1
+    assert 0.0 <= m["id_success"] <= 1.0 and 0.0 <= m["ood_success"] <= 1.0
+    info = json.loads((Path(m["demos"]["path"]) / "meta" / "info.json").read_text())
+    assert "franka_inspire" in json.dumps(info)  # the demos carry the task's embodiment
+    report = json.loads((tmp_path / "run" / "eval_policy.json").read_text())
+    assert set(report["splits"]) == {"id", "ood"}
