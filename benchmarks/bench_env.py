@@ -23,16 +23,28 @@ sensor (contact read-out + gel model + projection to 351 taxels), in the wrapper
 ManiSkillTactileEnv: everything outside ManiSkill's own step / evaluation / reset and the sensor)
 and in ManiSkill's resets, plus the resets per 1000 steps of both envs.
 
+SoftHard-v1 (``--no-soft-hard`` skips it): through ManiSkillTactileEnv with its 17 Inspire cell
+arrays vs the same ManiSkill task built with ``tactile=False`` (the same panda + Inspire hand and
+scene, no sensors) through its gymnasium API, both ``pd_ee_pose`` with the same stream of
+palm-down targets over and onto the object and random finger closures (so both simulate the
+same contacts), 200-step episodes, the scene rebuilt at every reset in both.
+
+ManiSkillTactileEnv runs TorchRL's public step path unless ``--fast-step``
+(``ManiSkillTactileEnv(fast_step=True)``: its own step path on tensordict's internals).
+
 The LAST line printed is one JSON object:
 ``{"plugcharger_steps_per_s", "tactile_plugin_steps_per_s", "ratio", "sensor_us_per_step",
 "wrapper_us_per_step", "reset_us_per_step", "cpu_ratio", "plugcharger_resets_per_1k",
-"tactile_plugin_resets_per_1k", "repeats", "camera": {the same for obs_mode="rgb"}}``.
+"tactile_plugin_resets_per_1k", "repeats", "soft_hard": {"maniskill_steps_per_s",
+"tactile_steps_per_s", "ratio", "sensor_us_per_step", "cpu_ratio", "resets_per_1k", "repeats"},
+"camera": {the PlugIn figures for obs_mode="rgb"}, "machine"}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import time
 
@@ -145,6 +157,96 @@ def bench_tactile(env, steps: int, seed: int) -> dict:
     }
 
 
+def _press_actions(steps: int, seed: int) -> list[torch.Tensor]:
+    """SoftHard's action stream (``pd_ee_pose``: tcp position, XYZ Euler angles, 6 hand joints):
+    the palm-down tcp moving among random targets over and onto the object, the fingers among
+    random closures, so both envs simulate the same contacts."""
+    g = torch.Generator().manual_seed(seed)
+    low = torch.tensor([0.60, -0.04, -0.01])  # root frame (m): on and over the object
+    high = torch.tensor([0.67, 0.04, 0.08])
+    out, target = [], None
+    for t in range(steps):
+        if t % 10 == 0:  # a new target every 10 steps
+            target = low + (high - low) * torch.rand(3, generator=g)
+            hand = -torch.rand(6, generator=g) * torch.tensor([1.3, 0.48, 1.3, 1.3, 1.3, 1.3])
+        out.append(torch.cat([target, torch.tensor([math.pi, 0.0, 0.0]), hand]))
+    return out
+
+
+def bench_soft_hard_ref(env, steps: int, seed: int) -> dict:
+    env.reset(seed=seed)
+    resets = 0
+    t, c = time.perf_counter(), time.thread_time()
+    for a in _press_actions(steps, seed):
+        _, _, term, trunc, _ = env.step(a)
+        if bool(term.any() or trunc.any()):
+            env.reset()
+            resets += 1
+    cpu, wall = time.thread_time() - c, time.perf_counter() - t
+    return {"steps_per_s": steps / wall, "cpu_us": cpu / steps * 1e6, "resets": resets}
+
+
+def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) -> dict:
+    """SoftHard-v1 through ManiSkillTactileEnv (the 17 cell arrays on) vs the same ManiSkill
+    task with ``tactile=False`` (the same hand and scene, no sensors) through its gymnasium
+    API, in one process; the same action stream (:func:`_press_actions`)."""
+    import gymnasium as gym
+
+    from ttp_rl import keys
+    from ttp_rl.envs import ManiSkillTactileEnv
+    from ttp_rl.envs.tasks import task_module
+
+    task_module("SoftHard-v1")
+    common = dict(num_envs=1, sim_backend="physx_cpu", render_backend="cpu",
+                  control_mode="pd_ee_pose", reward_mode="sparse")
+    ref = gym.make("SoftHard-v1", obs_mode="state", max_episode_steps=EPISODE_STEPS,
+                   tactile=False, **common)
+    ours = ManiSkillTactileEnv("SoftHard-v1", control_mode="pd_ee_pose",
+                               max_episode_steps=EPISODE_STEPS, fast_step=fast_step)
+
+    def bench_ours(steps: int, seed: int) -> dict:
+        ours.set_seed(seed)
+        td = ours.reset()
+        ms = ours.ms_env
+        capture = _Group([(ms.tactile_sensors, "capture")])
+        projector = _Group([(proj, "forward") for proj in ours.projectors.values()])
+        resets = 0
+        t, c = time.perf_counter(), time.thread_time()
+        for a in _press_actions(steps, seed):
+            td.set(keys.ACTION_KEY, a)
+            out, td = ours.step_and_maybe_reset(td)
+            resets += bool(out.get(("next", "done")))
+        cpu, total = time.thread_time() - c, time.perf_counter() - t
+        projector.restore()
+        capture.restore()
+        return {"steps_per_s": steps / total, "cpu_us": cpu / steps * 1e6, "resets": resets,
+                "sensor_us_per_step": (capture.total + projector.total) / steps * 1e6}
+
+    bench_soft_hard_ref(ref, min(steps, 20), seed)
+    bench_ours(min(steps, 20), seed)
+    refs, tacs = [], []
+    for r in range(repeats):
+        refs.append(bench_soft_hard_ref(ref, steps, seed + r))
+        tacs.append(bench_ours(steps, seed + r))
+    ref.close()
+    ours.close()
+
+    def med(runs, key):
+        return statistics.median(x[key] for x in runs)
+
+    return {
+        "maniskill_steps_per_s": round(med(refs, "steps_per_s"), 1),
+        "tactile_steps_per_s": round(med(tacs, "steps_per_s"), 1),
+        "ratio": round(statistics.median(
+            t["steps_per_s"] / r["steps_per_s"] for r, t in zip(refs, tacs, strict=True)), 3),
+        "sensor_us_per_step": round(med(tacs, "sensor_us_per_step"), 1),
+        "cpu_ratio": round(statistics.median(
+            r["cpu_us"] / t["cpu_us"] for r, t in zip(refs, tacs, strict=True)), 3),
+        "resets_per_1k": round(med(tacs, "resets") * 1000 / steps, 1),
+        "repeats": repeats,
+    }
+
+
 def run(obs_mode: str, steps: int, repeats: int, seed: int, fast_step: bool = False) -> dict:
     import gymnasium as gym
 
@@ -205,6 +307,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--camera-steps", type=int, default=None, help="steps per camera run")
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--no-camera", action="store_true", help="skip the camera figures")
+    parser.add_argument("--no-soft-hard", action="store_true", help="skip SoftHard-v1")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fast-step", action="store_true",
                         help="ManiSkillTactileEnv(fast_step=True): its own step path on "
@@ -216,6 +319,9 @@ def main(argv=None) -> dict:
     torch.set_num_threads(1)
     result = run("state", steps, repeats, args.seed, args.fast_step)
     print("state:", result, flush=True)
+    if not args.no_soft_hard:
+        result["soft_hard"] = run_soft_hard(steps, repeats, args.seed, args.fast_step)
+        print("soft_hard:", result["soft_hard"], flush=True)
     if not args.no_camera:
         result["camera"] = run("rgb", cam_steps, max(1, repeats - 1), args.seed, args.fast_step)
         print("camera:", result["camera"], flush=True)

@@ -105,6 +105,36 @@ def _fit_chunk_normalizer(ds, dims: torch.Tensor, mode: str):
     return norm
 
 
+def _fit_train_steps(cfg: DictConfig, *, policy, loss, batches, precision, device):
+    """``train.steps``, or fewer where the optimisation would overrun ``train.time_budget_s``
+    (seconds of training alone; ``null``: no budget): a batch's loading and one forward +
+    backward are timed (no optimiser step, the RNG restored, so the run is the same as without
+    the probe)."""
+    from ttp_rl.train.budget import fit_steps, probe_seconds
+    from ttp_rl.train.trainer import LossForward
+
+    t = cfg.train
+    if t.get("time_budget_s") is None:
+        return fit_steps(max_steps=t.steps, budget_s=None, elapsed_s=0.0, step_s=0.0, eval_s=0.0)
+    forward = LossForward(loss)
+    with torch.random.fork_rng(devices=[]):
+        loader = iter(batches(0))
+        batch = next(loader).to(device)
+        load_s = probe_seconds(lambda: next(loader), warmup=0, repeats=2)
+
+    def train_step():
+        with precision.autocast():
+            total, _ = forward(batch)
+        total.backward()
+        policy.zero_grad(set_to_none=True)
+
+    step_s = probe_seconds(train_step, warmup=1, repeats=2) + load_s
+    budget = fit_steps(max_steps=t.steps, budget_s=float(t.time_budget_s), elapsed_s=0.0,
+                       step_s=step_s, eval_s=0.0)
+    log.info("steps: %s", budget.reason)
+    return budget
+
+
 def _rate(report: dict, split: str) -> float | None:
     split = report["splits"].get(split)
     return None if split is None else float(split["success_rate"]["mean"])
@@ -190,28 +220,30 @@ def run(cfg: DictConfig) -> dict:
     init["load"] = load_pretrained(policy, checkpoint, config=config) if checkpoint else None
     loss = FlowMatchingLoss(policy.velocity_module, lambda_act=t.lambda_act,
                             lambda_tac=t.lambda_tac, time_distribution=config.time_distribution)
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    scheduler = warmup_cosine(optimizer, total_steps=t.steps, warmup_ratio=t.warmup_ratio)
-
     def batches(start: int):
         order = ResumableBatchOrder(num_samples=len(ds), batch_size=t.batch_size, seed=cfg.seed,
                                     start_batch=start)
         return torch.utils.data.DataLoader(ds, batch_sampler=order, collate_fn=collate_batch,
                                            num_workers=0)
 
+    precision = resolve_precision(t.bf16, device=info.device)
+    log.info("precision %s: %s", precision.name, precision.reason)
+    bf16 = precision.dtype
+    sized = _fit_train_steps(cfg, policy=policy, loss=loss, batches=batches, precision=precision,
+                             device=info.device)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    scheduler = warmup_cosine(optimizer, total_steps=sized.steps, warmup_ratio=t.warmup_ratio)
+
     from torchrl.record.loggers import get_logger
 
     logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
     extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
     extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
-    precision = resolve_precision(t.bf16, device=info.device)
-    log.info("precision %s: %s", precision.name, precision.reason)
-    bf16 = precision.dtype
     import dataclasses
 
     try:
         result = train(model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
-                       batches=batches, total_steps=t.steps, dist_info=info,
+                       batches=batches, total_steps=sized.steps, dist_info=info,
                        grad_clip=t.grad_clip, autocast_dtype=bf16, run_dir=run_dir,
                        log_every=t.log_every, logger=logger, extra_tensors=lambda: extra,
                        extra_state={"config": OmegaConf.to_container(cfg, resolve=True),
@@ -223,6 +255,8 @@ def run(cfg: DictConfig) -> dict:
     # 3. evaluation, ID and OOD, on unseen episodes
     n = int(e.episodes_per_split)
     kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride)
+    # the cameras render only at the policy's queries (the same inputs, much cheaper here)
+    kwargs["image_every"] = int(e.replan_interval or d.chunk)
     t_eval = time.perf_counter()
     on_batch = None
     if cfg.log.rerun:
@@ -262,7 +296,7 @@ def run(cfg: DictConfig) -> dict:
         "init": init, "tactile": bool(cfg.tactile), "precision": precision.as_dict(),
         "demos": {"path": str(root), "reused": reused, "episodes": len(ds.episodes),
                   "samples": len(ds), "collect_s": demo_s},
-        "train": {"steps": result.steps, "wall_s": result.wall_s,
+        "train": {"steps": result.steps, "wall_s": result.wall_s, "budget": sized.as_dict(),
                   "last": result.history[-1] if result.history else None},
         "eval_s": eval_s, "eval_seed": int(e.seed), "replan_interval": e.replan_interval,
         "delta_actions": bool(d.delta_actions),

@@ -2,8 +2,8 @@
 # values (Table "Hyperparameters", post-training real-robot column: chunk 24, history 4, stride 4)
 # unless a comment says otherwise; the task's own settings are in config/task/<name>.yaml.
 defaults:
-  - task: PlugIn
   - _self_
+  - task: PlugIn       # config/task/<name>.yaml, composed after this file: a task may set any key
 
 run_dir: outputs/posttrain/${task.name}/${now:%Y-%m-%d_%H-%M-%S}
 seed: 0
@@ -45,6 +45,8 @@ data:
 
 train:
   steps: 600
+  time_budget_s: null  # seconds for the optimisation alone: fewer steps where train.steps would
+                       # overrun it here (one step is timed first; ttp_rl/train/budget.py)
   batch_size: 16
   # the paper's 1e-4 fine-tunes a 2B model; the tiny one, in 600 CPU steps, needs 1e-3 (as in
   # pretrain_bc.yaml): measured action loss 0.41 after 300 steps at 1e-4, 0.07 after 600 at 1e-3

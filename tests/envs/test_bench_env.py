@@ -16,6 +16,7 @@ def test_bench_env_prints_the_summary_last(capsys):
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     result = bench.main(["--steps", "30", "--repeats", "1", "--no-camera"])
+    assert result["soft_hard"]["tactile_steps_per_s"] > 0 and result["soft_hard"]["ratio"] > 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert json.loads(last) == result
     for key in (

@@ -328,3 +328,27 @@ def test_info_entries_are_the_unbatched_task_metrics(env):
         assert value.shape == td["info", name].shape and value.dtype == td["info", name].dtype
     info["plug_socket_force"] = torch.tensor([float("inf")])
     assert split_info(info)[1] is False
+
+
+def test_image_every_renders_at_the_policys_queries():
+    """``image_every=k``: frames at the steps 0, k, 2k, ... are the renders of rendering every
+    step; the frames between repeat the last one."""
+    from ttp_rl.envs import ManiSkillTactileEnv
+
+    kwargs = dict(obs_mode="rgb", env_kwargs={"sensor_configs": {"width": 32, "height": 32}})
+    frames = {}
+    for k in (1, 3):
+        env = ManiSkillTactileEnv("TactilePlugIn-v1", image_every=k, **kwargs)
+        env.set_seed(5)
+        td = env.reset()
+        hold = _hold_action(env)
+        seen = [td[keys.IMAGE_KEY].clone()]
+        for _ in range(6):
+            td = env.step(td.set(keys.ACTION_KEY, hold))["next"]
+            seen.append(td[keys.IMAGE_KEY].clone())
+        frames[k] = seen
+        env.close()
+    every, sparse = frames[1], frames[3]
+    assert not all(torch.equal(every[0], f) for f in every[1:])  # the scene changes
+    for t in range(7):
+        assert torch.equal(sparse[t], every[t - t % 3]), t

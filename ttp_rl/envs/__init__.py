@@ -12,8 +12,15 @@ Public names (resolved lazily):
 - :class:`ContactTactileSensor`, :class:`ContactTactileSensorConfig`
   (``ttp_rl.envs.tactile_sensor``)
 - :class:`TactilePadConfig` (``ttp_rl.envs.pads``)
-- :class:`PlugInExpert` (``ttp_rl.envs.experts.plug_in``)
-- :func:`evaluate_policy` (``ttp_rl.envs.evaluate``)
+- :class:`PlugInExpert` (``ttp_rl.envs.experts.plug_in``), :class:`SoftHardExpert`
+  (``ttp_rl.envs.experts.soft_hard``)
+- :class:`TaskSpec`, :class:`SensorSpec`, :class:`RobotSpec` (``ttp_rl.envs.task_spec``),
+  :func:`get_task` (``ttp_rl.envs.tasks``): the task declarations
+- :class:`TactileSensors` (``ttp_rl.envs.sensors``), :class:`CellArraySensor`
+  (``ttp_rl.envs.cell_array``), :class:`RobotIO` (``ttp_rl.envs.robot_io``)
+- :func:`make_env_actor` (``ttp_rl.envs.actor``), :func:`ensure_demos`
+  (``ttp_rl.envs.demo_cache``)
+- :func:`evaluate_policy`, :func:`evaluate_task`, :class:`TouchZeroed` (``ttp_rl.envs.evaluate``)
 - :func:`ensure_vulkan`, :class:`VulkanUnavailableError`, :class:`MissingAssetError`
   (``ttp_rl.envs.vulkan``)
 """
@@ -34,7 +41,19 @@ _LAZY = {
     "ContactTactileSensorConfig": "ttp_rl.envs.tactile_sensor",
     "TactilePadConfig": "ttp_rl.envs.pads",
     "PlugInExpert": "ttp_rl.envs.experts.plug_in",
+    "SoftHardExpert": "ttp_rl.envs.experts.soft_hard",
+    "TaskSpec": "ttp_rl.envs.task_spec",
+    "SensorSpec": "ttp_rl.envs.task_spec",
+    "RobotSpec": "ttp_rl.envs.task_spec",
+    "get_task": "ttp_rl.envs.tasks",
+    "TactileSensors": "ttp_rl.envs.sensors",
+    "CellArraySensor": "ttp_rl.envs.cell_array",
+    "RobotIO": "ttp_rl.envs.robot_io",
+    "make_env_actor": "ttp_rl.envs.actor",
+    "ensure_demos": "ttp_rl.envs.demo_cache",
     "evaluate_policy": "ttp_rl.envs.evaluate",
+    "evaluate_task": "ttp_rl.envs.evaluate",
+    "TouchZeroed": "ttp_rl.envs.evaluate",
     "ensure_vulkan": "ttp_rl.envs.vulkan",
     "VulkanUnavailableError": "ttp_rl.envs.vulkan",
     "MissingAssetError": "ttp_rl.envs.vulkan",

@@ -113,6 +113,13 @@ class ManiSkillTactileEnv(EnvBase):
             ~0.25 s here, against ~7 ms), so an episode depends on its seed alone. Otherwise
             PhysX keeps float-level state from earlier episodes: the same seed gives the same
             initial state, but trajectories part by ~1e-6 once contact starts.
+        image_every: render the cameras at the episode's steps ``0, k, 2k, ...`` only
+            (``obs_mode="rgb"``); the frames between repeat the last one, a camera at
+            ``control_freq / k``. Rendering dominates a step here (~70 ms for one 64 px camera
+            on a 2-core CPU against ~11 ms for the rest): set it to a chunked policy's
+            ``replan_interval`` (:func:`~ttp_rl.envs.transforms.chunked_policy` queries at the
+            same steps), whose every query then sees a fresh frame: the same inputs as rendering
+            every step.
         fast_step: build the step's TensorDicts and run TorchRL's ``step`` / ``step_mdp`` /
             ``any_done`` by this env's own code on tensordict 0.14's internals
             (:mod:`ttp_rl.envs.step_mdp`; the same results, tested against the public path).
@@ -142,11 +149,15 @@ class ManiSkillTactileEnv(EnvBase):
         seed: int = 0,
         reconfigure_on_reset: bool = False,
         fast_step: bool = False,
+        image_every: int = 1,
         device: torch.device | str = "cpu",
     ) -> None:
         if obs_mode not in ("state", "rgb"):
             raise ValueError(f"obs_mode must be 'state' or 'rgb', got {obs_mode!r}")
         super().__init__(device=device, batch_size=torch.Size([]))
+        if int(image_every) < 1:
+            raise ValueError(f"image_every must be >= 1, got {image_every!r}")
+        self.image_every = int(image_every)
         self.fast_step = bool(fast_step)
         self._new_td = new_tensordict if self.fast_step else public_tensordict
         from ttp_rl.envs.tasks import task_module
@@ -285,9 +296,11 @@ class ManiSkillTactileEnv(EnvBase):
             obs[NATIVE] = self._new_td(native, EMPTY, self.device)
         obs[TACTILE] = torch.from_numpy(tactile)
         if self.obs_mode == "rgb":
-            data = self.ms_env.get_obs(info)["sensor_data"]
-            imgs = [cam["rgb"][0].permute(2, 0, 1) for cam in data.values()]  # [3, H, W] each
-            obs[IMAGE] = torch.stack(imgs)  # [V, 3, H, W]
+            if ep.last_image is None or int(ep.elapsed_np[0]) % self.image_every == 0:
+                data = self.ms_env.get_obs(info)["sensor_data"]
+                imgs = [cam["rgb"][0].permute(2, 0, 1) for cam in data.values()]  # [3, H, W]
+                ep.last_image = torch.stack(imgs)  # [V, 3, H, W]
+            obs[IMAGE] = ep.last_image
         ep.last_state = state
         return self._new_td(obs, EMPTY, self.device), finite
 
@@ -329,6 +342,7 @@ class ManiSkillTactileEnv(EnvBase):
         ep.bind(self.ms_env)
         self.robot_io.bind(self.ms_env)
         ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_fields = False, 0, 0, {}
+        ep.last_image = None
         obs, _ = self._observe(info)
         info_out = fault_flags(False, 0, False, False, into=split_info(info)[0])
         return self._pack(obs, info_out, None, False, False, False)

@@ -115,7 +115,9 @@ class TactileSensors:
         contacts = self.scene.px.get_contacts()
         for sensor in self.sensors:
             sensor.capture(contacts)
-        if len(self.sensors) == 1:
+        if not self.sensors:
+            self.rest_contacts = contacts
+        elif len(self.sensors) == 1:
             self.rest_contacts = self.sensors[0].rest_contacts
         else:  # on no sensor: in every sensor's rest
             rest = set.intersection(*({id(c) for c in s.rest_contacts} for s in self.sensors))

@@ -24,6 +24,12 @@ class TactileTask:
 
     task_spec: ClassVar[TaskSpec]
 
+    def __init__(self, *args, tactile: bool = True, **kwargs) -> None:
+        """``tactile=False``: the same scene without its sensors (no contact pass, no readings;
+        e.g. to measure what touch costs, ``benchmarks/bench_env.py``)."""
+        self.tactile_enabled = bool(tactile)
+        super().__init__(*args, **kwargs)
+
     @property
     def instruction(self) -> str:
         return self.task_spec.instruction
@@ -36,8 +42,9 @@ class TactileTask:
         """Build the declared sensors (in ``_load_scene``, after the robot is loaded)."""
         from ttp_rl.envs.sensors import TactileSensors
 
+        specs = self.sensor_specs() if self.tactile_enabled else ()
         self.tactile_sensors = TactileSensors(
-            self.sensor_specs(), self.scene, self.agent, control_dt=1.0 / self.control_freq,
+            specs, self.scene, self.agent, control_dt=1.0 / self.control_freq,
             gravity=tuple(float(g) for g in self.sim_config.scene_config.gravity))
 
     def reset_tactile(self, options: dict | None) -> None:
@@ -45,4 +52,5 @@ class TactileTask:
         self.tactile_sensors.reset(seed=None if options is None else options.get("tactile_seed"))
 
     def _after_control_step(self):
-        self.tactile_sensors.capture()
+        if self.tactile_enabled:
+            self.tactile_sensors.capture()

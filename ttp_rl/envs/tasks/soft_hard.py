@@ -175,7 +175,6 @@ class SoftHardEnv(TactileTask, BaseEnv):
             builder.initial_pose = sapien.Pose(p=[NOMINAL_XY[0] + dx, NOMINAL_XY[1] + dy, 5e-4])
             builder.build_kinematic(name=f"{name}_box")
         self.load_tactile()
-        self.tactile = self.tactile_sensors["inspire_right"]
 
     def _build_object(self, name: str):
         """The squeezable object: a bottom body and a top plate on a vertical spring joint."""
