@@ -42,7 +42,6 @@ def _register_press_env():
     kinematic probe pressed into the index finger's proximal pad by ``depth``."""
     import ttp_rl.envs.robots.panda_inspire  # noqa: F401
     from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec
-    from ttp_rl.envs.tasks import register_task
     from ttp_rl.envs.tasks.base import TactileTask
     from ttp_rl.envs.vulkan import import_sapien
 
@@ -103,7 +102,6 @@ def _register_press_env():
             return {"success": torch.zeros(1, dtype=torch.bool)}
 
     register_env(PRESS_ID, max_episode_steps=50)(PadPressEnv)
-    register_task(spec, __name__)
 
 
 def _press(depth: float, steps: int = 3):

@@ -24,7 +24,9 @@ def test_every_task_config_names_a_registered_task():
     from ttp_rl.envs.tasks import TASKS
 
     names = sorted(p.stem for p in (posttrain.CONFIG_DIR / "task").glob("*.yaml"))
-    assert names == sorted(TASKS)
+    built_in = sorted(n for n, (module, _) in TASKS.items()
+                      if module.startswith("ttp_rl.envs.tasks."))  # not the tests' throwaways
+    assert names == built_in
     for name in names:
         cfg = _compose(f"task={name}")
         assert cfg.task.name == name and cfg.demos.episodes == cfg.task.demo_episodes

@@ -41,9 +41,11 @@ The step calls ManiSkill's ``_step_action`` and ``get_info`` (or the task's
 ``env.step``: the flattened ManiSkill observation is not needed (the unified state is built from
 the robot), which saves its cost. The outputs are built in numpy and wrapped once per entry
 (torch's per-call cost dominates on these small tensors; the per-step state and helpers are in
-:mod:`ttp_rl.envs.env_state`), without per-entry checks (they are made with the specs' shapes),
-and TorchRL's ``step`` / ``step_mdp`` / ``any_done`` are specialised to this env's layout
-(:mod:`ttp_rl.envs.step_mdp`: the same results, TorchRL's own for any other layout).
+:mod:`ttp_rl.envs.env_state`). By default the TensorDicts are built with tensordict's public
+constructor and TorchRL's own ``step`` / ``step_mdp`` / ``any_done`` run; with
+``fast_step=True`` they are built without per-entry checks and those three are specialised to
+this env's layout (:mod:`ttp_rl.envs.step_mdp`: the same results, tested step by step against
+the public path, on tensordict 0.14's internals).
 """
 
 from __future__ import annotations
