@@ -40,7 +40,7 @@ from mani_skill.sensors.base_sensor import BaseSensor, BaseSensorConfig  # noqa:
 
 from ttp_rl.envs.contact_forces import loaded_points  # noqa: E402
 from ttp_rl.envs.gel_pad import PiezoArrayModel, pad_grid  # noqa: E402
-from ttp_rl.envs.pads import TactilePadConfig  # noqa: E402
+from ttp_rl.envs.pads import TactilePadConfig, pad_shapes  # noqa: E402
 
 __all__ = ["CellArraySensorConfig", "CellArraySensor"]
 
@@ -133,25 +133,8 @@ class CellArraySensor(BaseSensor):
 
     def setup(self) -> None:
         """Find the arrays' link components (at construction / scene reconfiguration)."""
-        links = {link.name: link for link in self.articulation.get_links()}
-        missing = sorted({p.link_name for p in self.config.pads if p.link_name not in links})
-        if missing:
-            raise KeyError(f"sensor {self.uid!r}: articulation {self.articulation.name!r} has no "
-                           f"link(s) {missing}; its links: {sorted(links)}")
-        self._components = [links[p.link_name]._objs[0] for p in self.config.pads]
-        self._pad_of: dict[int, list[int]] = {}  # id(collision shape) -> arrays on it
-        self._keep = []  # the shape wrappers, so their ids stay valid
-        for i, (pad, comp) in enumerate(zip(self.config.pads, self._components, strict=True)):
-            shapes = comp.get_collision_shapes()
-            if pad.shape_index is not None:
-                if not 0 <= pad.shape_index < len(shapes):
-                    raise IndexError(f"sensor {self.uid!r}: link {pad.link_name!r} has "
-                                     f"{len(shapes)} collision shapes, shape_index "
-                                     f"{pad.shape_index!r} is out of range")
-                shapes = [shapes[pad.shape_index]]
-            for shape in shapes:
-                self._keep.append(shape)
-                self._pad_of.setdefault(id(shape), []).append(i)
+        self._components, self._pad_of, self._keep = pad_shapes(
+            self.uid, self.articulation, self.config.pads)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:

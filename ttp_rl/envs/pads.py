@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["TactilePadConfig", "panda_gel_pads"]
+__all__ = ["TactilePadConfig", "panda_gel_pads", "pad_shapes"]
 
 
 @dataclass(frozen=True)
@@ -67,3 +67,34 @@ def panda_gel_pads() -> tuple[TactilePadConfig, TactilePadConfig]:
             "panda_rightfinger", normal=(0.0, 1.0, 0.0), u_axis=(-1.0, 0.0, 0.0), **common
         ),
     )
+
+
+def pad_shapes(uid: str, articulation, pads) -> tuple[list, dict[int, list[int]], list]:
+    """Where a sensor's pads sit on a ManiSkill articulation (at setup / reconfiguration).
+
+    Returns ``(components, pad_of, keep)``: each pad's link component, ``id(collision shape)``
+    -> the pads on that shape (all of a link's shapes, or its ``shape_index``-th), and the shape
+    objects themselves (kept alive so that their ids stay theirs). A pad on a missing link
+    raises ``KeyError`` listing the articulation's links; a ``shape_index`` out of range raises
+    ``IndexError``.
+    """
+    links = {link.name: link for link in articulation.get_links()}
+    missing = sorted({p.link_name for p in pads if p.link_name not in links})
+    if missing:
+        raise KeyError(f"sensor {uid!r}: articulation {articulation.name!r} has no link(s) "
+                       f"{missing}; its links: {sorted(links)}")
+    components = [links[p.link_name]._objs[0] for p in pads]
+    pad_of: dict[int, list[int]] = {}
+    keep = []
+    for i, (pad, comp) in enumerate(zip(pads, components, strict=True)):
+        shapes = comp.get_collision_shapes()
+        if pad.shape_index is not None:
+            if not 0 <= pad.shape_index < len(shapes):
+                raise IndexError(f"sensor {uid!r}: link {pad.link_name!r} has {len(shapes)} "
+                                 f"collision shapes, shape_index {pad.shape_index!r} is out of "
+                                 "range")
+            shapes = [shapes[pad.shape_index]]
+        for shape in shapes:
+            keep.append(shape)
+            pad_of.setdefault(id(shape), []).append(i)
+    return components, pad_of, keep

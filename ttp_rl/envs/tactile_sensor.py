@@ -49,7 +49,7 @@ from ttp_rl.envs.contact_forces import (  # noqa: E402
     world_to_pad,
 )
 from ttp_rl.envs.gel_pad import GelPadModel, pad_grid  # noqa: E402
-from ttp_rl.envs.pads import TactilePadConfig, panda_gel_pads  # noqa: E402
+from ttp_rl.envs.pads import TactilePadConfig, pad_shapes, panda_gel_pads  # noqa: E402
 
 __all__ = [
     "TactilePadConfig",
@@ -163,30 +163,9 @@ class ContactTactileSensor(BaseSensor):
 
     def setup(self) -> None:
         """Find the pads' link components (called at construction / scene reconfiguration)."""
-        links = {link.name: link for link in self.articulation.get_links()}
-        missing = [p.link_name for p in self.config.pads if p.link_name not in links]
-        if missing:
-            raise KeyError(
-                f"sensor {self.uid!r}: articulation {self.articulation.name!r} has no link(s) "
-                f"{missing!r}; links: {sorted(links)}"
-            )
-        self._links = [links[p.link_name] for p in self.config.pads]
-        self._components = [link._objs[0] for link in self._links]
-        self._pad_of: dict[int, list[int]] = {}  # id(collision shape) -> pads it carries
-        self._keep = []  # the shape objects, so their ids stay valid
+        self._components, self._pad_of, self._keep = pad_shapes(
+            self.uid, self.articulation, self.config.pads)
         self._box_weights.forget_shapes()
-        for i, (pad, comp) in enumerate(zip(self.config.pads, self._components, strict=True)):
-            shapes = comp.get_collision_shapes()
-            if pad.shape_index is not None:
-                if not 0 <= pad.shape_index < len(shapes):
-                    raise IndexError(
-                        f"sensor {self.uid!r}: link {pad.link_name!r} has {len(shapes)} collision "
-                        f"shapes, shape_index {pad.shape_index!r} is out of range"
-                    )
-                shapes = [shapes[pad.shape_index]]
-            for shape in shapes:
-                self._keep.append(shape)
-                self._pad_of.setdefault(id(shape), []).append(i)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
