@@ -106,9 +106,9 @@ def _actions(space, steps: int, seed: int) -> list[torch.Tensor]:
     ]
 
 
-def bench_plugcharger(env, steps: int, seed: int) -> dict:
+def bench_gym(env, actions: list[torch.Tensor], seed: int) -> dict:
+    """A ManiSkill env through its gymnasium API: ``env.step`` over ``actions``, auto-reset."""
     env.reset(seed=seed)
-    actions = _actions(env.unwrapped.single_action_space, steps, seed)
     resets = 0
     t, c = time.perf_counter(), time.thread_time()
     for a in actions:
@@ -117,7 +117,24 @@ def bench_plugcharger(env, steps: int, seed: int) -> dict:
             env.reset()
             resets += 1
     cpu, wall = time.thread_time() - c, time.perf_counter() - t
+    steps = len(actions)
     return {"steps_per_s": steps / wall, "cpu_us": cpu / steps * 1e6, "resets": resets}
+
+
+def bench_plugcharger(env, steps: int, seed: int) -> dict:
+    return bench_gym(env, _actions(env.unwrapped.single_action_space, steps, seed), seed)
+
+
+def _paired(refs: list[dict], tacs: list[dict]) -> tuple[float, float]:
+    """Medians over the repeats of the throughput ratio (ours / reference, wall clock) and of
+    the CPU-time ratio (reference / ours), each from neighbouring runs."""
+    pairs = list(zip(refs, tacs, strict=True))
+    return (round(statistics.median(t["steps_per_s"] / r["steps_per_s"] for r, t in pairs), 3),
+            round(statistics.median(r["cpu_us"] / t["cpu_us"] for r, t in pairs), 3))
+
+
+def _median(runs: list[dict], key: str) -> float:
+    return statistics.median(x[key] for x in runs)
 
 
 def bench_tactile(env, steps: int, seed: int) -> dict:
@@ -173,19 +190,6 @@ def _press_actions(steps: int, seed: int) -> list[torch.Tensor]:
     return out
 
 
-def bench_soft_hard_ref(env, steps: int, seed: int) -> dict:
-    env.reset(seed=seed)
-    resets = 0
-    t, c = time.perf_counter(), time.thread_time()
-    for a in _press_actions(steps, seed):
-        _, _, term, trunc, _ = env.step(a)
-        if bool(term.any() or trunc.any()):
-            env.reset()
-            resets += 1
-    cpu, wall = time.thread_time() - c, time.perf_counter() - t
-    return {"steps_per_s": steps / wall, "cpu_us": cpu / steps * 1e6, "resets": resets}
-
-
 def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) -> dict:
     """SoftHard-v1 through ManiSkillTactileEnv (the 17 cell arrays on) vs the same ManiSkill
     task with ``tactile=False`` (the same hand and scene, no sensors) through its gymnasium
@@ -222,27 +226,22 @@ def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) 
         return {"steps_per_s": steps / total, "cpu_us": cpu / steps * 1e6, "resets": resets,
                 "sensor_us_per_step": (capture.total + projector.total) / steps * 1e6}
 
-    bench_soft_hard_ref(ref, min(steps, 20), seed)
+    bench_gym(ref, _press_actions(min(steps, 20), seed), seed)
     bench_ours(min(steps, 20), seed)
     refs, tacs = [], []
     for r in range(repeats):
-        refs.append(bench_soft_hard_ref(ref, steps, seed + r))
+        refs.append(bench_gym(ref, _press_actions(steps, seed + r), seed + r))
         tacs.append(bench_ours(steps, seed + r))
     ref.close()
     ours.close()
-
-    def med(runs, key):
-        return statistics.median(x[key] for x in runs)
-
+    ratio, cpu_ratio = _paired(refs, tacs)
     return {
-        "maniskill_steps_per_s": round(med(refs, "steps_per_s"), 1),
-        "tactile_steps_per_s": round(med(tacs, "steps_per_s"), 1),
-        "ratio": round(statistics.median(
-            t["steps_per_s"] / r["steps_per_s"] for r, t in zip(refs, tacs, strict=True)), 3),
-        "sensor_us_per_step": round(med(tacs, "sensor_us_per_step"), 1),
-        "cpu_ratio": round(statistics.median(
-            r["cpu_us"] / t["cpu_us"] for r, t in zip(refs, tacs, strict=True)), 3),
-        "resets_per_1k": round(med(tacs, "resets") * 1000 / steps, 1),
+        "maniskill_steps_per_s": round(_median(refs, "steps_per_s"), 1),
+        "tactile_steps_per_s": round(_median(tacs, "steps_per_s"), 1),
+        "ratio": ratio,
+        "sensor_us_per_step": round(_median(tacs, "sensor_us_per_step"), 1),
+        "cpu_ratio": cpu_ratio,
+        "resets_per_1k": round(_median(tacs, "resets") * 1000 / steps, 1),
         "repeats": repeats,
     }
 
@@ -273,29 +272,19 @@ def run(obs_mode: str, steps: int, repeats: int, seed: int, fast_step: bool = Fa
     ref.close()
     ours.close()
 
-    def med(runs, key):
-        return statistics.median(x[key] for x in runs)
-
+    ratio, cpu_ratio = _paired(refs, tacs)
     return {
-        "plugcharger_steps_per_s": round(med(refs, "steps_per_s"), 1),
-        "tactile_plugin_steps_per_s": round(med(tacs, "steps_per_s"), 1),
-        "ratio": round(
-            statistics.median(
-                t["steps_per_s"] / r["steps_per_s"] for r, t in zip(refs, tacs, strict=True)
-            ),
-            3,
-        ),
-        "sensor_us_per_step": round(med(tacs, "sensor_us_per_step"), 1),
-        "wrapper_us_per_step": round(med(tacs, "wrapper_us_per_step"), 1),
-        "reset_us_per_step": round(med(tacs, "reset_us_per_step"), 1),
-        "plugcharger_cpu_us_per_step": round(med(refs, "cpu_us"), 1),
-        "tactile_plugin_cpu_us_per_step": round(med(tacs, "cpu_us"), 1),
-        "cpu_ratio": round(
-            statistics.median(r["cpu_us"] / t["cpu_us"] for r, t in zip(refs, tacs, strict=True)),
-            3,
-        ),
-        "plugcharger_resets_per_1k": round(med(refs, "resets") * 1000 / steps, 1),
-        "tactile_plugin_resets_per_1k": round(med(tacs, "resets") * 1000 / steps, 1),
+        "plugcharger_steps_per_s": round(_median(refs, "steps_per_s"), 1),
+        "tactile_plugin_steps_per_s": round(_median(tacs, "steps_per_s"), 1),
+        "ratio": ratio,
+        "sensor_us_per_step": round(_median(tacs, "sensor_us_per_step"), 1),
+        "wrapper_us_per_step": round(_median(tacs, "wrapper_us_per_step"), 1),
+        "reset_us_per_step": round(_median(tacs, "reset_us_per_step"), 1),
+        "plugcharger_cpu_us_per_step": round(_median(refs, "cpu_us"), 1),
+        "tactile_plugin_cpu_us_per_step": round(_median(tacs, "cpu_us"), 1),
+        "cpu_ratio": cpu_ratio,
+        "plugcharger_resets_per_1k": round(_median(refs, "resets") * 1000 / steps, 1),
+        "tactile_plugin_resets_per_1k": round(_median(tacs, "resets") * 1000 / steps, 1),
         "repeats": repeats,
     }
 

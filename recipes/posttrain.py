@@ -22,6 +22,7 @@ demo cache, evaluation).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -239,8 +240,6 @@ def run(cfg: DictConfig) -> dict:
     logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
     extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
     extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
-    import dataclasses
-
     try:
         result = train(model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
                        batches=batches, total_steps=sized.steps, dist_info=info,

@@ -40,19 +40,12 @@ def test_fast_step_rollout_equals_the_public_path(env, fast_env):
         actions = torch.Generator().manual_seed(0)
         td, steps = e.reset(), []
         for _ in range(6):
-            a = e.action_spec.rand()  # spec draws use torch's global RNG: replaced below
-            a = torch.rand(a.shape, generator=actions) * (e._high - e._low) + e._low
+            a = torch.rand(e._low.shape, generator=actions) * (e._high - e._low) + e._low
             out, td = e.step_and_maybe_reset(td.set(keys.ACTION_KEY, a))
             steps.append(_leaves(out))
         outs.append(steps)
     for got, want in zip(*outs, strict=True):
-        assert got.keys() == want.keys()
-        for k, v in got.items():
-            if isinstance(v, torch.Tensor):
-                assert v.dtype == want[k].dtype and v.shape == want[k].shape, k
-                assert torch.equal(v, want[k]), k
-            else:
-                assert v == want[k], k
+        _assert_same_leaves(got, want)
 
 
 def _hold_action(env) -> torch.Tensor:
@@ -225,6 +218,17 @@ def _leaves(td) -> dict:
     }
 
 
+def _assert_same_leaves(got: dict, want: dict) -> None:
+    """The same keys, and per key the same dtype, shape and values (or equal non-tensors)."""
+    assert got.keys() == want.keys()
+    for k, v in got.items():
+        if isinstance(v, torch.Tensor):
+            assert v.dtype == want[k].dtype and v.shape == want[k].shape, k
+            assert torch.equal(v, want[k]), k
+        else:
+            assert v == want[k], k
+
+
 def test_step_mdp_matches_torchrl_generic_one(fast_env):
     env = fast_env
     from tensordict import TensorDict
@@ -280,14 +284,7 @@ def test_fast_step_matches_torchrl_step(fast_env):
         ref = EnvBase.step(env, td.clone().set(keys.ACTION_KEY, action))
     finally:
         del env.__dict__["_step"]
-    got, want = _leaves(fast), _leaves(ref)
-    assert got.keys() == want.keys()
-    for k, v in got.items():
-        if isinstance(v, torch.Tensor):
-            assert v.dtype == want[k].dtype and v.shape == want[k].shape, k
-            assert torch.equal(v, want[k]), k
-        else:
-            assert v == want[k], k
+    _assert_same_leaves(_leaves(fast), _leaves(ref))
     assert fast.batch_size == ref.batch_size and fast.device == ref.device
     assert int(fast["next", keys.ACTION_CLIP_COUNT_KEY]) == 1
 

@@ -122,14 +122,9 @@ class CellArraySensor(BaseSensor):
         self._inv_dt = 1.0 / float(scene.timestep)
         self._min_force = config.min_impulse * self._inv_dt
         self._to_raw = config.full_scale / config.max_pressure
-        self.saturation = float(config.full_scale)  # the env's spec bound
+        self.saturation = float(config.full_scale)  # the reading's upper bound (the env's spec)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.setup()
-
-    @property
-    def model(self):
-        """The reading's range, as the gel-pad sensor's ``model`` gives it (``saturation``)."""
-        return self
 
     def setup(self) -> None:
         """Find the arrays' link components (at construction / scene reconfiguration)."""
@@ -149,13 +144,23 @@ class CellArraySensor(BaseSensor):
         self._counts = [0] * p
         self.rest_contacts = []
 
+    def _world(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Array ``i``'s axes ``[3 (n, u, v), 3]`` and origin ``[3]`` in the world, read once per
+        capture (its link's pose is read then)."""
+        got = self._world_cache.get(i)
+        if got is None:
+            mat = self._components[i].entity_pose.to_transformation_matrix()  # [4, 4] link->world
+            rot = mat[:3, :3]
+            got = self._world_cache[i] = (self._frames[i] @ rot.T, rot @ self._origins[i] + mat[:3, 3])
+        return got
+
     def _assign(self, candidates: list[int], world_pos) -> tuple[int, float, float] | None:
         """The array a contact point (world) lies on and its ``(u, v)``, or None."""
         best = None
+        pos = np.asarray(world_pos, np.float64)
         for i in candidates:
-            mat = self._mats[i]  # [4, 4] link -> world
-            local = mat[:3, :3].T @ (np.asarray(world_pos, np.float64) - mat[:3, 3])  # link frame
-            n, u, v = self._frames[i] @ (local - self._origins[i])  # [3] in the array frame
+            axes, origin = self._world(i)
+            n, u, v = axes @ (pos - origin)  # [3] in the array frame
             if abs(n) <= self.config.pads[i].thickness_tol and (best is None or abs(n) < best[0]):
                 best = (abs(n), i, u, v)
         return None if best is None else best[1:]
@@ -199,7 +204,7 @@ class CellArraySensor(BaseSensor):
         net = [[0.0, 0.0, 0.0] for _ in range(p)]
         counts = [0] * p
         rest = []
-        self._mats = None
+        self._world_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # this capture's poses
         pad_of, inv_dt = self._pad_of, self._inv_dt
         cfg = self.config
         for contact in contacts:
@@ -214,16 +219,14 @@ class CellArraySensor(BaseSensor):
             loaded, _ = loaded_points(contact.points, sign, cfg.max_separation, self._min_force)
             if not loaded:
                 continue
-            if self._mats is None:
-                self._mats = [c.entity_pose.to_transformation_matrix() for c in self._components]
             on: dict[int, list] = {}  # array -> [(u, v, normal force into it (N), f)] here
             for pt, fx, fy, fz in loaded:
                 where = self._assign(hit, pt.position)
                 if where is None:
                     continue  # on the link, off every array's face
                 i, u, v = where
-                frame = self._frames[i] @ self._mats[i][:3, :3].T  # [3 (n, u, v), 3] world axes
-                on.setdefault(i, []).append((u, v, (frame @ np.array((fx, fy, fz))).tolist()))
+                axes = self._world(i)[0]  # [3 (n, u, v), 3] world axes
+                on.setdefault(i, []).append((u, v, (axes @ np.array((fx, fy, fz))).tolist()))
             for i, pts in on.items():
                 acc = net[i]
                 press = 0.0

@@ -242,7 +242,7 @@ class ManiSkillTactileEnv(EnvBase):
     # -- specs -----------------------------------------------------------------------------------
     def _make_specs(self) -> None:
         td = self._reset(None)
-        tops = {s.uid: float(s.model.saturation) for s in (self.sensors or ())}
+        tops = {s.uid: float(s.saturation) for s in (self.sensors or ())}
         specs = output_specs(td, self.obs_mode, tops, self.instruction, self._low, self._high)
         self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = specs
 

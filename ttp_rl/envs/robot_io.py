@@ -27,9 +27,9 @@ torch's per-call cost dominates on these small vectors.
 
 from __future__ import annotations
 
+import abc
 import math
 
-import numpy as np
 import torch
 
 __all__ = [
@@ -68,7 +68,7 @@ def _rc():
     return rotation_conversions
 
 
-class RobotIO:
+class RobotIO(abc.ABC):
     """The native vector of one embodiment on one ManiSkill agent (subclass per robot).
 
     Keyword Args:
@@ -90,14 +90,22 @@ class RobotIO:
 
         self.emb = get_embodiment(embodiment or self.embodiment)
         self.native_dim = self.emb.native_dim
+        #: field name -> its native slice (looked up once: the action path runs every step)
+        self.fields = {f.field: self.emb.field_slice(f.field) for f in self.emb.fields}
 
-    def check(self, agent_uid: str | None, control_mode: str) -> None:
-        """Raise ``ValueError`` unless this IO serves ``agent_uid`` (``None``: not checked)
-        with ``control_mode``."""
+    def field(self, name: str) -> slice:
+        """The native slice of field ``name`` (``KeyError`` listing the fields if unknown)."""
+        got = self.fields.get(name)
+        return self.emb.field_slice(name) if got is None else got
+
+    def check(self, agent_uid: str | None = None, control_mode: str | None = None) -> None:
+        """Raise ``ValueError`` unless this IO serves ``agent_uid`` with ``control_mode`` (each
+        checked where given: the unified actions need the controller, the native state does
+        not)."""
         if self.agents and agent_uid is not None and agent_uid not in self.agents:
             raise ValueError(f"{type(self).__name__} ({self.emb.name}) serves agents "
                              f"{list(self.agents)}, not {agent_uid!r}")
-        if control_mode not in self.control_modes:
+        if control_mode is not None and control_mode not in self.control_modes:
             raise ValueError(f"{self.emb.name} on {agent_uid!r}: unified actions support "
                              f"control_mode {list(self.control_modes)}, got {control_mode!r}")
 
@@ -126,42 +134,42 @@ class RobotIO:
         rel = self.root_px.entity_pose.inv() * self.tcp_px.entity_pose
         return [*rel.p.tolist(), *axis_angle(rel.q)]
 
+    @abc.abstractmethod
     def native_list(self) -> list[float]:
         """The native state, ``native_dim`` Python floats."""
-        raise NotImplementedError
 
     # -- actions ---------------------------------------------------------------------------------
+    @abc.abstractmethod
     def to_controller(self, native: torch.Tensor, *, control_mode: str,
                       rotation: torch.Tensor | None = None) -> torch.Tensor:
         """Native vector ``[*B, native_dim]`` -> controller action ``[*B, A]``.
 
         ``rotation`` ``[*B, 3, 3]``: the tcp's root-frame rotation matrix, used instead of the
         native axis-angle where given (exact near a rotation by pi, where axis-angle is not)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def from_controller(self, action: torch.Tensor, state: torch.Tensor, *,
                         control_mode: str) -> torch.Tensor:
         """Controller action ``[*B, A]`` -> native vector ``[*B, native_dim]``; the dims the
         controller does not set come from the current native ``state``, so the vector is a
         consistent target (e.g. to record a scripted controller's demos)."""
-        raise NotImplementedError
 
     def _native_ee(self, action: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """``state`` with its tcp pose fields set from ``pd_ee_pose``'s ``action[..., :6]``."""
         rc = _rc()
         aa = rc.matrix_to_axis_angle(rc.euler_angles_to_matrix(action[..., 3:6], "XYZ"))
         out = state.clone()
-        out[..., self.emb.field_slice("right_eef_position")] = action[..., :3]
-        out[..., self.emb.field_slice("right_eef_rotation")] = aa
+        out[..., self.field("right_eef_position")] = action[..., :3]
+        out[..., self.field("right_eef_rotation")] = aa
         return out
 
     def _ee_pose(self, native: torch.Tensor, rotation: torch.Tensor | None) -> torch.Tensor:
         """``[*B, 6]``: tcp position and XYZ Euler angles (``pd_ee_pose``'s convention)."""
         rc = _rc()
         if rotation is None:
-            rotation = rc.axis_angle_to_matrix(native[..., self.emb.field_slice("right_eef_rotation")])
+            rotation = rc.axis_angle_to_matrix(native[..., self.field("right_eef_rotation")])
         euler = rc.matrix_to_euler_angles(rotation, "XYZ")  # [*B, 3]
-        return torch.cat([native[..., self.emb.field_slice("right_eef_position")], euler], -1)
+        return torch.cat([native[..., self.field("right_eef_position")], euler], -1)
 
 
 class PandaGripperIO(RobotIO):
@@ -188,9 +196,9 @@ class PandaGripperIO(RobotIO):
         return (opening * FINGER_MAX - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
 
     def to_controller(self, native, *, control_mode, rotation=None):
-        grip = self.gripper_command(native[..., self.emb.field_slice("gripper")])
+        grip = self.gripper_command(native[..., self.field("gripper")])
         if control_mode == "pd_joint_pos":
-            joints = native[..., self.emb.field_slice("right_arm_joints")]
+            joints = native[..., self.field("right_arm_joints")]
             return torch.cat([joints, grip], dim=-1)  # [*B, 8]
         return torch.cat([self._ee_pose(native, rotation), grip], dim=-1)  # [*B, 7]
 
@@ -198,8 +206,8 @@ class PandaGripperIO(RobotIO):
         grip = (action[..., -1:] + 1) / 2 * (GRIPPER_Q_MAX - GRIPPER_Q_MIN) + GRIPPER_Q_MIN
         out = self._native_ee(action, state) if control_mode == "pd_ee_pose" else state.clone()
         if control_mode == "pd_joint_pos":
-            out[..., self.emb.field_slice("right_arm_joints")] = action[..., :7]
-        out[..., self.emb.field_slice("gripper")] = grip / FINGER_MAX
+            out[..., self.field("right_arm_joints")] = action[..., :7]
+        out[..., self.field("gripper")] = grip / FINGER_MAX
         return out  # [*B, 14]
 
 
@@ -217,8 +225,9 @@ class PandaInspireIO(RobotIO):
     agents = ("panda_inspire_right",)
     control_modes = ("pd_ee_pose", "pd_joint_pos")
     eef = True
-    #: the controller's hand joints, as positions in the native hand field (INSPIRE_DOF_NAMES)
-    CONTROLLER_FROM_NATIVE = (5, 4, 3, 2, 1, 0)
+    #: the controller's hand joints, as positions in the native hand field (INSPIRE_DOF_NAMES);
+    #: the order is its own inverse (a reversal)
+    CONTROLLER_FROM_NATIVE = [5, 4, 3, 2, 1, 0]
 
     def bind(self, ms_env) -> None:
         super().bind(ms_env)
@@ -233,19 +242,18 @@ class PandaInspireIO(RobotIO):
         return [*(q[i] for i in self._arm), *self.tcp_pose(), *(q[i] for i in self._hand)]
 
     def to_controller(self, native, *, control_mode, rotation=None):
-        hand = native[..., self.emb.field_slice("right_inspire")][..., list(
-            self.CONTROLLER_FROM_NATIVE)]  # [*B, 6], controller order
+        hand = native[..., self.field("right_inspire")][..., self.CONTROLLER_FROM_NATIVE]  # [*B, 6]
         if control_mode == "pd_joint_pos":
-            joints = native[..., self.emb.field_slice("right_arm_joints")]
+            joints = native[..., self.field("right_arm_joints")]
             return torch.cat([joints, hand], dim=-1)  # [*B, 13]
         return torch.cat([self._ee_pose(native, rotation), hand], dim=-1)  # [*B, 12]
 
     def from_controller(self, action, state, *, control_mode):
-        hand = action[..., -6:][..., [self.CONTROLLER_FROM_NATIVE.index(k) for k in range(6)]]
+        hand = action[..., -6:][..., self.CONTROLLER_FROM_NATIVE]  # [*B, 6], native order
         out = self._native_ee(action, state) if control_mode == "pd_ee_pose" else state.clone()
         if control_mode == "pd_joint_pos":
-            out[..., self.emb.field_slice("right_arm_joints")] = action[..., :7]
-        out[..., self.emb.field_slice("right_inspire")] = hand
+            out[..., self.field("right_arm_joints")] = action[..., :7]
+        out[..., self.field("right_inspire")] = hand
         return out  # [*B, 19]
 
 
@@ -278,18 +286,9 @@ ROBOT_IO: dict[str, type[RobotIO]] = {
 
 def make_robot_io(embodiment: str, agent_uid: str | None = None,
                   control_mode: str | None = None) -> RobotIO:
-    """The :class:`RobotIO` of ``embodiment`` on ``agent_uid`` (checked for ``control_mode``
-    where given: the unified actions need it, the native state does not)."""
+    """The :class:`RobotIO` of ``embodiment`` on ``agent_uid``, checked by :meth:`RobotIO.check`
+    for the agent and ``control_mode`` where given."""
     cls = ROBOT_IO.get(embodiment)
     io = cls() if cls is not None else JointPositionIO(embodiment=embodiment)
-    if io.agents and agent_uid is not None and agent_uid not in io.agents:
-        raise ValueError(f"{type(io).__name__} ({io.emb.name}) serves agents {list(io.agents)}, "
-                         f"not {agent_uid!r}")
-    if control_mode is not None:
-        io.check(agent_uid, control_mode)
+    io.check(agent_uid, control_mode)
     return io
-
-
-def native_array(io: RobotIO) -> np.ndarray:
-    """float64 ``[native_dim]``: :meth:`RobotIO.native_list` as an array."""
-    return np.array(io.native_list())

@@ -8,7 +8,7 @@ no sensor (a task's own force metrics read them). :func:`make_projector` gives e
 projector into one hand's 351 taxels.
 
 Every sensor exposes, for the env: ``uid``, ``field`` / ``field_np`` (its native reading with
-ManiSkill's env batch of 1 in front, and that tensor's numpy memory), ``model.saturation`` (the
+ManiSkill's env batch of 1 in front, and that tensor's numpy memory), ``saturation`` (the
 reading's upper bound), ``force_rows`` ``[P, 3]``, ``normal_force`` and ``force_finite``.
 """
 

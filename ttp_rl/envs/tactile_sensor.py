@@ -334,6 +334,11 @@ class ContactTactileSensor(BaseSensor):
         return {"field": self._field, "force": self._force, "num_points": self._num_points}
 
     @property
+    def saturation(self) -> float:
+        """The reading's upper bound (the gel's ``max_depth``, m)."""
+        return self.model.saturation
+
+    @property
     def field(self) -> torch.Tensor:
         """The last captured field ``[1, P, H, W]`` (``get_obs()["field"]``; its memory is
         ``field_np``'s)."""
