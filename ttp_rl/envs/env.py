@@ -25,9 +25,12 @@ The task's declaration (``task_spec`` on its ManiSkill class, :class:`~ttp_rl.en
 TaskSpec`) gives the embodiment, the controller, the instruction and the sensors; the
 embodiment's :class:`~ttp_rl.envs.robot_io.RobotIO` reads the native state. Every sensor
 projects into its hand's row of the unified touch (two sensors on one hand: their elementwise
-maximum). The action is the ManiSkill controller's (``control_mode``);
-:class:`ttp_rl.envs.transforms.UnifiedActionTransform` puts the unified 200-dim action in front
-of it.
+maximum). The action is the ManiSkill controller's (``control_mode``): ``"action"`` ``[A]``, or
+for a two-arm task (ManiSkill's multi-agent ``robot_uids``) one entry per agent,
+``("action", agent_key)`` ``[A_k]`` (the env's IO is then a
+:class:`~ttp_rl.envs.multi_agent_io.MultiAgentIO`; a dict missing an agent raises ``KeyError``
+naming it); :class:`ttp_rl.envs.transforms.UnifiedActionTransform` puts the unified 200-dim
+action in front of it.
 
 Faults (never silent): an out-of-bounds action is clipped to the controller's limits and counted
 (``info.action_clipped`` / ``action_clip_count``); a non-finite action is not sent (the robot
@@ -57,6 +60,7 @@ import operator
 import numpy as np
 import torch
 from tensordict import NonTensorData, TensorDictBase
+from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from ttp_rl import keys
@@ -168,7 +172,7 @@ class ManiSkillTactileEnv(EnvBase):
         import gymnasium as gym
         from mani_skill.utils.registration import REGISTERED_ENVS
 
-        from ttp_rl.envs.robot_io import make_robot_io
+        from ttp_rl.envs.multi_agent_io import make_task_io
         from ttp_rl.spaces.embodiments import embodiment_id, get_embodiment
 
         registered = REGISTERED_ENVS.get(env_id)
@@ -198,7 +202,8 @@ class ManiSkillTactileEnv(EnvBase):
         self.embodiment = get_embodiment(embodiment)
         self._embodiment_id = embodiment_id(embodiment)
         self._embodiment_tensor = torch.tensor(self._embodiment_id)
-        self.robot_io = make_robot_io(embodiment, self.ms_env.agent.uid)
+        self.robot_io = make_task_io(spec, embodiment=embodiment,
+                                     agent_uid=getattr(self.ms_env.agent, "uid", None))
         self.instruction = instruction or (spec.instruction if spec else env_id)
         # one immutable NonTensorData shared by every step's output (building one costs ~0.1 ms)
         self._instruction_data = NonTensorData(
@@ -222,9 +227,26 @@ class ManiSkillTactileEnv(EnvBase):
         self._available = self.embodiment.tactile_available() & torch.tensor(sensed)
         self._unified_index = self.embodiment.unified_index().numpy()  # [native_dim]
         space = self.ms_env.single_action_space
-        self._low = torch.as_tensor(space.low, dtype=torch.float32)
-        self._high = torch.as_tensor(space.high, dtype=torch.float32)
-        self._low_np, self._high_np = self._low.numpy(), self._high.numpy()  # [A] each
+        # a two-arm task's action is a dict: agent key -> its controller's action [A_k]; the
+        # checks below run on their concatenation [A] (agent order), split again to send
+        boxes = dict(space.spaces) if hasattr(space, "spaces") else None
+        self.agent_keys: tuple[str, ...] | None = None if boxes is None else tuple(boxes)
+        if boxes is not None:
+            if self.fast_step:
+                raise ValueError(f"{env_id}: fast_step=True serves one-agent tasks; this one has "
+                                 f"agents {list(boxes)}")
+            self._low = {k: torch.as_tensor(b.low, dtype=torch.float32) for k, b in boxes.items()}
+            self._high = {k: torch.as_tensor(b.high, dtype=torch.float32)
+                          for k, b in boxes.items()}
+            bounds = np.cumsum([0] + [int(np.prod(b.shape)) for b in boxes.values()])
+            self._agent_slices = [(k, slice(int(a), int(b)))
+                                  for k, a, b in zip(boxes, bounds[:-1], bounds[1:])]
+            self._low_np = np.concatenate([v.numpy() for v in self._low.values()])  # [A]
+            self._high_np = np.concatenate([v.numpy() for v in self._high.values()])
+        else:
+            self._low = torch.as_tensor(space.low, dtype=torch.float32)
+            self._high = torch.as_tensor(space.high, dtype=torch.float32)
+            self._low_np, self._high_np = self._low.numpy(), self._high.numpy()  # [A] each
         self._low_list, self._high_list = self._low_np.tolist(), self._high_np.tolist()
         self._unbatched_info = unbatched_info(self.ms_env, obs_mode)  # ms_env.evaluate_unbatched
         self._ep = Episode()
@@ -242,9 +264,15 @@ class ManiSkillTactileEnv(EnvBase):
     # -- specs -----------------------------------------------------------------------------------
     def _make_specs(self) -> None:
         td = self._reset(None)
-        tops = {s.uid: float(s.saturation) for s in (self.sensors or ())}
-        specs = output_specs(td, self.obs_mode, tops, self.instruction, self._low, self._high)
-        self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = specs
+        # each reading's bounds: [0, saturation], or [-saturation, saturation] for a signed one
+        ranges = {s.uid: (-float(s.saturation) if getattr(s, "signed", False) else 0.0,
+                          float(s.saturation)) for s in (self.sensors or ())}
+        specs = output_specs(td, self.obs_mode, ranges, self.instruction, self._low, self._high)
+        self.observation_spec, action, self.reward_spec, self.done_spec = specs
+        if self.agent_keys is None:
+            self.action_spec = action  # "action": [A]
+        else:  # ("action", agent key): [A_k] each
+            self.full_action_spec = Composite({keys.ACTION_KEY: action})
 
     # -- observation -------------------------------------------------------------------------------
     def native_state(self) -> torch.Tensor:
@@ -352,6 +380,8 @@ class ManiSkillTactileEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = (own_layout_get(tensordict, keys.ACTION_KEY) if self.fast_step
                   else tensordict.get(keys.ACTION_KEY))
+        if self.agent_keys is not None:
+            action = self._joint_action(action)  # [A]: the agents' actions, concatenated
         if action.dtype is not torch.float32 or not action.is_cpu:
             action = action.to("cpu", torch.float32)
         u, ep = self.ms_env, self._ep
@@ -376,7 +406,10 @@ class ManiSkillTactileEnv(EnvBase):
                 clipped = True
                 ep.clip_count += 1
                 a = np.minimum(np.maximum(a, self._low_np), self._high_np)  # a new array
-            u._step_action(torch.from_numpy(a[None]))  # [1, A] = action[None]
+            if self.agent_keys is None:
+                u._step_action(torch.from_numpy(a[None]))  # [1, A] = action[None]
+            else:  # agent key -> [1, A_k]
+                u._step_action({k: torch.from_numpy(a[None, s]) for k, s in self._agent_slices})
         elapsed = int(ep.elapsed_np[0]) + 1
         ep.elapsed_np[0] = elapsed  # u._elapsed_steps += 1, in place
         if self._unbatched_info:  # the task's info without the env batch
@@ -404,6 +437,19 @@ class ManiSkillTactileEnv(EnvBase):
         fault_flags(clipped, ep.clip_count, nonfinite, not finite, into=info_out)
         done = terminated or truncated
         return self._pack(obs, info_out, float(success), done, terminated, truncated)
+
+    def _joint_action(self, action) -> torch.Tensor:
+        """A two-arm task's dict action (a TensorDict: agent key -> ``[A_k]``) -> ``[A]``;
+        a missing agent or a plain tensor raise ``KeyError`` / ``TypeError`` naming them."""
+        if not isinstance(action, TensorDictBase):
+            raise TypeError(f"{self.env_id}: the action of a two-arm task is a dict with one "
+                            f"entry per agent {list(self.agent_keys)}, got a "
+                            f"{type(action).__name__}")
+        missing = [k for k in self.agent_keys if k not in action.keys()]
+        if missing:
+            raise KeyError(f"{self.env_id}: the dict action has no entry for agent(s) {missing}; "
+                           f"agents: {list(self.agent_keys)}")
+        return torch.cat([action.get(k).reshape(-1) for k in self.agent_keys])  # [A]
 
     def step(self, tensordict: TensorDictBase) -> TensorDictBase:
         """TorchRL's ``EnvBase.step`` (with ``fast_step``: its common case done directly,

@@ -118,14 +118,15 @@ def fault_flags(
 def output_specs(
     td: TensorDictBase,
     obs_mode: str,
-    saturations: dict[str, float],
+    ranges: dict[str, tuple[float, float]],
     instruction: str,
-    low: torch.Tensor,
-    high: torch.Tensor,
-) -> tuple[Composite, Bounded, Unbounded, Composite]:
+    low: torch.Tensor | dict[str, torch.Tensor],
+    high: torch.Tensor | dict[str, torch.Tensor],
+) -> tuple[Composite, Bounded | Composite, Unbounded, Composite]:
     """The env's ``(observation, action, reward, done)`` specs, shaped after its reset output
-    ``td`` (``saturations``: sensor uid -> its reading's upper bound; ``low`` / ``high``: the
-    controller's action bounds ``[A]``)."""
+    ``td`` (``ranges``: sensor uid -> its reading's ``(low, high)`` bounds; ``low`` / ``high``:
+    the controller's action bounds ``[A]``, or per agent of a two-arm task a dict of them: the
+    action spec is then a ``Composite`` with one entry per agent)."""
     from ttp_rl.spaces.embodiments import EMBODIMENTS
 
     obs = Composite(
@@ -136,10 +137,10 @@ def output_specs(
             keys.TACTILE_AVAILABLE_KEY: Binary(n=keys.NUM_HANDS, dtype=torch.bool),
         },
     )
-    if saturations:
+    if ranges:
         native = td.get(keys.TACTILE_NATIVE_KEY)  # uid -> the sensor's reading
         obs[keys.TACTILE_NATIVE_KEY] = Composite(
-            {uid: Bounded(0.0, top, native.get(uid).shape) for uid, top in saturations.items()})
+            {uid: Bounded(lo, hi, native.get(uid).shape) for uid, (lo, hi) in ranges.items()})
     if obs_mode == "rgb":
         img = td.get(keys.IMAGE_KEY)
         obs[keys.IMAGE_KEY] = Bounded(0, 255, img.shape, dtype=torch.uint8)
@@ -159,4 +160,8 @@ def output_specs(
         terminated=Binary(1, (1,), dtype=torch.bool),
         truncated=Binary(1, (1,), dtype=torch.bool),
     )
-    return obs, Bounded(low, high, low.shape), Unbounded((1,)), done
+    if isinstance(low, dict):  # two arms: agent key -> its controller's bounds
+        action = Composite({k: Bounded(low[k], high[k], low[k].shape) for k in low})
+    else:
+        action = Bounded(low, high, low.shape)
+    return obs, action, Unbounded((1,)), done

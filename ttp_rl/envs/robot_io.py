@@ -73,11 +73,20 @@ class RobotIO(abc.ABC):
 
     Keyword Args:
         embodiment: the registered embodiment's name.
+        side: which arm of the embodiment this robot is (``"right"``, or ``"left"`` in a two-arm
+            embodiment): its fields are the ``{side}_...`` ones (e.g. ``left_arm_joints``).
+        agent_key: its key in ManiSkill's multi-agent ``agents_dict`` (``"panda-1"``) in a
+            two-arm task (:class:`~ttp_rl.envs.multi_agent_io.MultiAgentIO`); ``None``: the
+            env's only agent.
 
     Class attributes: ``embodiment`` (default name), ``agents`` (ManiSkill agent uids it serves;
     empty: any), ``control_modes`` (controllers :meth:`to_controller` supports), ``eef``
-    (whether the native vector has a root-frame tcp pose: fields ``right_eef_position`` /
-    ``right_eef_rotation``).
+    (whether the native vector has a root-frame tcp pose: fields ``{side}_eef_position`` /
+    ``{side}_eef_rotation``).
+
+    :meth:`to_controller` and :meth:`from_controller` read and write the embodiment's whole
+    native vector (this robot's fields of it); :meth:`native_list` gives this robot's fields'
+    values in :meth:`native_fields` order.
     """
 
     embodiment: str = ""
@@ -85,13 +94,20 @@ class RobotIO(abc.ABC):
     control_modes: tuple[str, ...] = ("pd_joint_pos",)
     eef: bool = False
 
-    def __init__(self, *, embodiment: str | None = None) -> None:
+    def __init__(self, *, embodiment: str | None = None, side: str = "right",
+                 agent_key: str | None = None) -> None:
         from ttp_rl.spaces.embodiments import get_embodiment
 
+        if side not in ("right", "left"):
+            raise ValueError(f"side must be 'right' or 'left', got {side!r}")
         self.emb = get_embodiment(embodiment or self.embodiment)
+        self.side, self.agent_key = side, agent_key
         self.native_dim = self.emb.native_dim
         #: field name -> its native slice (looked up once: the action path runs every step)
         self.fields = {f.field: self.emb.field_slice(f.field) for f in self.emb.fields}
+        self.arm_field = f"{side}_arm_joints"
+        self.eef_position_field = f"{side}_eef_position"
+        self.eef_rotation_field = f"{side}_eef_rotation"
 
     def field(self, name: str) -> slice:
         """The native slice of field ``name`` (``KeyError`` listing the fields if unknown)."""
@@ -109,11 +125,25 @@ class RobotIO(abc.ABC):
             raise ValueError(f"{self.emb.name} on {agent_uid!r}: unified actions support "
                              f"control_mode {list(self.control_modes)}, got {control_mode!r}")
 
+    @abc.abstractmethod
+    def native_fields(self) -> list[str]:
+        """The embodiment fields this robot reads, in :meth:`native_list` order."""
+
     # -- state -----------------------------------------------------------------------------------
+    def agent_of(self, ms_env):
+        """This robot's ManiSkill agent in ``ms_env`` (``KeyError`` lists a two-arm task's)."""
+        if self.agent_key is None:
+            return ms_env.agent
+        agents = getattr(ms_env.agent, "agents_dict", None)
+        if agents is None or self.agent_key not in agents:
+            raise KeyError(f"{self.emb.name}: no agent {self.agent_key!r} in the env; agents: "
+                           f"{list(agents or [getattr(ms_env.agent, 'uid', '?')])}")
+        return agents[self.agent_key]
+
     def bind(self, ms_env) -> None:
         """Cache the SAPIEN objects read every step (after each reset: a reconfiguration
         rebuilds them)."""
-        agent = ms_env.agent
+        agent = self.agent_of(ms_env)
         self.robot_px = agent.robot._objs[0]  # the articulation (CPU physics, one env)
         self.root_px = agent.robot.root._objs[0]
         tcp = getattr(agent, "tcp", None)
@@ -159,17 +189,17 @@ class RobotIO(abc.ABC):
         rc = _rc()
         aa = rc.matrix_to_axis_angle(rc.euler_angles_to_matrix(action[..., 3:6], "XYZ"))
         out = state.clone()
-        out[..., self.field("right_eef_position")] = action[..., :3]
-        out[..., self.field("right_eef_rotation")] = aa
+        out[..., self.field(self.eef_position_field)] = action[..., :3]
+        out[..., self.field(self.eef_rotation_field)] = aa
         return out
 
     def _ee_pose(self, native: torch.Tensor, rotation: torch.Tensor | None) -> torch.Tensor:
         """``[*B, 6]``: tcp position and XYZ Euler angles (``pd_ee_pose``'s convention)."""
         rc = _rc()
         if rotation is None:
-            rotation = rc.axis_angle_to_matrix(native[..., self.field("right_eef_rotation")])
+            rotation = rc.axis_angle_to_matrix(native[..., self.field(self.eef_rotation_field)])
         euler = rc.matrix_to_euler_angles(rotation, "XYZ")  # [*B, 3]
-        return torch.cat([native[..., self.field("right_eef_position")], euler], -1)
+        return torch.cat([native[..., self.field(self.eef_position_field)], euler], -1)
 
 
 class PandaGripperIO(RobotIO):
@@ -185,6 +215,14 @@ class PandaGripperIO(RobotIO):
     control_modes = ("pd_ee_pose", "pd_joint_pos")
     eef = True
 
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.gripper_field = "gripper" if self.side == "right" else "left_gripper"
+
+    def native_fields(self) -> list[str]:
+        return [self.arm_field, self.eef_position_field, self.eef_rotation_field,
+                self.gripper_field]
+
     def native_list(self) -> list[float]:
         qpos = self.robot_px.qpos  # [9] numpy float32
         grip = float((qpos[7] + qpos[8]) / (2 * FINGER_MAX))
@@ -196,9 +234,9 @@ class PandaGripperIO(RobotIO):
         return (opening * FINGER_MAX - GRIPPER_Q_MIN) / (GRIPPER_Q_MAX - GRIPPER_Q_MIN) * 2 - 1
 
     def to_controller(self, native, *, control_mode, rotation=None):
-        grip = self.gripper_command(native[..., self.field("gripper")])
+        grip = self.gripper_command(native[..., self.field(self.gripper_field)])
         if control_mode == "pd_joint_pos":
-            joints = native[..., self.field("right_arm_joints")]
+            joints = native[..., self.field(self.arm_field)]
             return torch.cat([joints, grip], dim=-1)  # [*B, 8]
         return torch.cat([self._ee_pose(native, rotation), grip], dim=-1)  # [*B, 7]
 
@@ -206,9 +244,9 @@ class PandaGripperIO(RobotIO):
         grip = (action[..., -1:] + 1) / 2 * (GRIPPER_Q_MAX - GRIPPER_Q_MIN) + GRIPPER_Q_MIN
         out = self._native_ee(action, state) if control_mode == "pd_ee_pose" else state.clone()
         if control_mode == "pd_joint_pos":
-            out[..., self.field("right_arm_joints")] = action[..., :7]
-        out[..., self.field("gripper")] = grip / FINGER_MAX
-        return out  # [*B, 14]
+            out[..., self.field(self.arm_field)] = action[..., :7]
+        out[..., self.field(self.gripper_field)] = grip / FINGER_MAX
+        return out  # [*B, native_dim]
 
 
 class PandaInspireIO(RobotIO):
@@ -229,6 +267,13 @@ class PandaInspireIO(RobotIO):
     #: the order is its own inverse (a reversal)
     CONTROLLER_FROM_NATIVE = [5, 4, 3, 2, 1, 0]
 
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.hand_field = f"{self.side}_inspire"
+
+    def native_fields(self) -> list[str]:
+        return [self.arm_field, self.eef_position_field, self.eef_rotation_field, self.hand_field]
+
     def bind(self, ms_env) -> None:
         super().bind(ms_env)
         from ttp_rl.envs.robots.panda_inspire import ARM_JOINTS, HAND_DRIVEN_JOINTS
@@ -242,9 +287,9 @@ class PandaInspireIO(RobotIO):
         return [*(q[i] for i in self._arm), *self.tcp_pose(), *(q[i] for i in self._hand)]
 
     def to_controller(self, native, *, control_mode, rotation=None):
-        hand = native[..., self.field("right_inspire")][..., self.CONTROLLER_FROM_NATIVE]  # [*B, 6]
+        hand = native[..., self.field(self.hand_field)][..., self.CONTROLLER_FROM_NATIVE]  # [*B, 6]
         if control_mode == "pd_joint_pos":
-            joints = native[..., self.field("right_arm_joints")]
+            joints = native[..., self.field(self.arm_field)]
             return torch.cat([joints, hand], dim=-1)  # [*B, 13]
         return torch.cat([self._ee_pose(native, rotation), hand], dim=-1)  # [*B, 12]
 
@@ -252,30 +297,48 @@ class PandaInspireIO(RobotIO):
         hand = action[..., -6:][..., self.CONTROLLER_FROM_NATIVE]  # [*B, 6], native order
         out = self._native_ee(action, state) if control_mode == "pd_ee_pose" else state.clone()
         if control_mode == "pd_joint_pos":
-            out[..., self.field("right_arm_joints")] = action[..., :7]
-        out[..., self.field("right_inspire")] = hand
-        return out  # [*B, 19]
+            out[..., self.field(self.arm_field)] = action[..., :7]
+        out[..., self.field(self.hand_field)] = hand
+        return out  # [*B, native_dim]
 
 
 class JointPositionIO(RobotIO):
-    """Any agent whose embodiment's native vector is its active joints' positions, in the
-    agent's order (``pd_joint_pos``: the action is the same vector)."""
+    """Any agent whose native fields are its active joints' positions, in the agent's order
+    (``pd_joint_pos``: the action is the same vector). The only agent of a task reads every
+    field of the embodiment; an agent of a two-arm task its ``{side}_...`` fields."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        names = [f.field for f in self.emb.fields]
+        if self.agent_key is not None:
+            names = [n for n in names if n.startswith(f"{self.side}_")]
+        self._names = names
+        #: this robot's native dims, in its joint order
+        self._index = [i for n in names for i in range(self.native_dim)[self.field(n)]]
+
+    def native_fields(self) -> list[str]:
+        return list(self._names)
 
     def bind(self, ms_env) -> None:
         super().bind(ms_env)
         n = len(self._joint_index)
-        if n != self.native_dim:
-            raise ValueError(f"embodiment {self.emb.name!r} has {self.native_dim} native dims but "
-                             f"the agent has {n} active joints: {list(self._joint_index)}")
+        if n != len(self._index):
+            raise ValueError(f"embodiment {self.emb.name!r} gives the {self.side} robot "
+                             f"{len(self._index)} native dims ({self._names}) but the agent has "
+                             f"{n} active joints: {list(self._joint_index)}")
 
     def native_list(self) -> list[float]:
         return self.robot_px.qpos.tolist()
 
     def to_controller(self, native, *, control_mode, rotation=None):
-        return native  # [*B, native_dim] joint targets
+        if len(self._index) == self.native_dim:
+            return native  # [*B, native_dim] joint targets
+        return native[..., self._index]  # [*B, joints]
 
     def from_controller(self, action, state, *, control_mode):
-        return action.clone()
+        out = state.clone()
+        out[..., self._index] = action
+        return out  # [*B, native_dim]
 
 
 #: embodiment name -> its RobotIO class (:func:`make_robot_io` falls back to JointPositionIO).
@@ -285,10 +348,21 @@ ROBOT_IO: dict[str, type[RobotIO]] = {
 
 
 def make_robot_io(embodiment: str, agent_uid: str | None = None,
-                  control_mode: str | None = None) -> RobotIO:
+                  control_mode: str | None = None, *, io: str | type[RobotIO] | None = None,
+                  side: str = "right", agent_key: str | None = None) -> RobotIO:
     """The :class:`RobotIO` of ``embodiment`` on ``agent_uid``, checked by :meth:`RobotIO.check`
-    for the agent and ``control_mode`` where given."""
-    cls = ROBOT_IO.get(embodiment)
-    io = cls() if cls is not None else JointPositionIO(embodiment=embodiment)
-    io.check(agent_uid, control_mode)
-    return io
+    for the agent and ``control_mode`` where given.
+
+    ``io``: the class (or ``"module:Class"``, a :class:`~ttp_rl.envs.task_spec.RobotSpec`'s
+    ``io``); default the embodiment's in :data:`ROBOT_IO`, else :class:`JointPositionIO`.
+    ``side`` / ``agent_key``: as :class:`RobotIO` (one robot of a two-arm task)."""
+    if isinstance(io, str):
+        from ttp_rl.envs.task_spec import resolve
+
+        io = resolve(io)
+    if io is not None and not (isinstance(io, type) and issubclass(io, RobotIO)):
+        raise TypeError(f"io must be a RobotIO subclass or 'module:Class', got {io!r}")
+    cls = io or ROBOT_IO.get(embodiment, JointPositionIO)
+    out = cls(embodiment=embodiment, side=side, agent_key=agent_key)
+    out.check(agent_uid, control_mode)
+    return out

@@ -41,10 +41,14 @@ class SensorSpec:
             vocabulary of sensor kinds): ``"gripper_gel_pad"`` (indentation field ``[P, H, W]``,
             :class:`~ttp_rl.envs.tactile_sensor.ContactTactileSensor`), ``"inspire_piezo"``
             (cell pressures, flat ``[cells]`` in raw counts,
-            :class:`~ttp_rl.envs.cell_array.CellArraySensor`).
+            :class:`~ttp_rl.envs.cell_array.CellArraySensor`), ``"fingertip_3axis"`` (a 3-axis
+            force per fingertip ``[n, 3]`` in N, :class:`~ttp_rl.envs.fingertip_force.
+            FingertipForceSensor`).
         pads: the sensing surfaces (their links, poses, sizes; per-pad grids for cell arrays).
         hand: which unified hand it projects into (``"left"`` / ``"right"``).
-        agent: the ManiSkill agent carrying it in a two-arm task (its uid); ``None``: the only one.
+        agent: the ManiSkill agent carrying it in a two-arm task (its key in ManiSkill's
+            ``agents_dict``, ``"{uid}-{i}"``: :attr:`TaskSpec.agent_keys`); ``None``: the only
+            one.
         grid: ``(H, W)`` of pads without their own grid.
         noise_std: read-out noise as a fraction of the saturation value.
         options: the sensor class's other configuration fields (e.g. ``model_kwargs``).
@@ -87,10 +91,18 @@ class RobotSpec:
         io: a :class:`~ttp_rl.envs.robot_io.RobotIO` subclass as ``"module:Class"``
             (``None``: the embodiment's in :data:`~ttp_rl.envs.robot_io.ROBOT_IO`, else joint
             positions).
+        side: which arm of the embodiment it is (``"right"``; ``"left"`` for the second arm of a
+            two-arm embodiment, whose native fields are the ``left_...`` ones).
     """
 
     uid: str
     io: str | None = None
+    side: str = "right"
+
+    def __post_init__(self) -> None:
+        if self.side not in ("right", "left"):
+            raise ValueError(f"robot {self.uid!r}: side must be 'right' or 'left', "
+                             f"got {self.side!r}")
 
 
 @dataclass(frozen=True)
@@ -143,6 +155,9 @@ class TaskSpec:
         emb = get_embodiment(self.embodiment)
         if not self.robots:
             raise ValueError(f"task {self.name!r}: declares no robot")
+        sides = [r.side for r in self.robots]
+        if len(set(sides)) != len(sides):
+            raise ValueError(f"task {self.name!r}: its robots' sides {sides} are not distinct")
         uids = [s.uid for s in self.sensors]
         if len(set(uids)) != len(uids):
             raise ValueError(f"task {self.name!r}: sensor uids {uids} are not distinct")
@@ -153,9 +168,12 @@ class TaskSpec:
             if s.hand not in emb.tactile_hands:
                 raise ValueError(f"task {self.name!r}: sensor {s.uid!r} is on the {s.hand} hand; "
                                  f"{emb.name!r} senses {list(emb.tactile_hands)}")
-            if s.agent is not None and s.agent not in [r.uid for r in self.robots]:
+            if len(self.robots) > 1 and s.agent not in self.agent_keys:
                 raise ValueError(f"task {self.name!r}: sensor {s.uid!r} names agent {s.agent!r}; "
-                                 f"robots: {[r.uid for r in self.robots]}")
+                                 f"a two-arm task's sensor names one of {self.agent_keys}")
+            if len(self.robots) == 1 and s.agent not in (None, self.agent_keys[0]):
+                raise ValueError(f"task {self.name!r}: sensor {s.uid!r} names agent {s.agent!r}; "
+                                 f"the task's only agent is {self.agent_keys[0]!r}")
 
     @property
     def splits(self) -> dict[str, str]:
@@ -170,6 +188,14 @@ class TaskSpec:
         """ManiSkill's ``robot_uids``: one uid, or a tuple for two arms."""
         uids = tuple(r.uid for r in self.robots)
         return uids[0] if len(uids) == 1 else uids
+
+    @property
+    def agent_keys(self) -> tuple[str, ...]:
+        """The agents' keys in ManiSkill's ``agents_dict`` (``"{uid}-{i}"``; for one robot, its
+        uid): a two-arm task's dict actions and sensor ``agent`` use them."""
+        if len(self.robots) == 1:
+            return (self.robots[0].uid,)
+        return tuple(f"{r.uid}-{i}" for i, r in enumerate(self.robots))
 
     def make_expert(self, **kwargs):
         """The scripted expert (``ValueError`` when the task declares none)."""

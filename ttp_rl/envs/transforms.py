@@ -19,7 +19,7 @@
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
@@ -113,11 +113,16 @@ class UnifiedActionTransform(Transform):
     panda's ``pd_ee_pose``: tcp position + XYZ Euler angles + gripper). Non-finite values pass
     through unchanged so that the env flags them (it never sends them to the simulator).
 
-    With ``eef_reference`` the unified ``eef_rotation`` slot of the observed state
-    ``("observation", "state")`` ``[*B, 200]`` (forward) and of the action (inverse) is relative
-    to :data:`EEF_REFERENCE_ROTATION`: the state is mapped by :func:`eef_rotation_to_reference`,
+    With ``eef_reference`` the unified eef rotation slots (``eef_rotation``, and
+    ``left_eef_rotation`` for a second arm) of the observed state ``("observation", "state")``
+    ``[*B, 200]`` (forward) and of the action (inverse) are relative to
+    :data:`EEF_REFERENCE_ROTATION`: the state is mapped by :func:`eef_rotation_to_reference`,
     the action's rotation is composed back (``R = R_ref exp(a)``) and handed to the controller
     conversion as a matrix, so the round trip to the native ``pd_ee_pose`` action is exact.
+
+    For a two-arm task (the env's :class:`~ttp_rl.envs.multi_agent_io.MultiAgentIO`) the action
+    handed to the env is a dict, one controller action per agent (a TensorDict under
+    ``"action"``), while the policy's stays the unified ``[*B, 200]``.
 
     Keyword Args:
         embodiment: registry name (``"franka_gripper"``).
@@ -125,30 +130,44 @@ class UnifiedActionTransform(Transform):
         eef_reference: express the eef rotation relative to the gripper-down reference.
         agent: the ManiSkill agent uid (checked against the embodiment's RobotIO; ``None``: not
             checked).
+        robot_io: the env's IO (``env.robot_io``: a RobotIO or MultiAgentIO), used instead of
+            building one from ``embodiment`` / ``agent``.
     """
 
     def __init__(self, *, embodiment: str = "franka_gripper", control_mode: str = "pd_ee_pose",
-                 eef_reference: bool = False, agent: str | None = None):
+                 eef_reference: bool = False, agent: str | None = None, robot_io=None):
         in_keys = [keys.STATE_KEY] if eef_reference else []
         super().__init__(in_keys=in_keys, out_keys=list(in_keys),
                          in_keys_inv=[keys.ACTION_KEY], out_keys_inv=[keys.ACTION_KEY])
         from ttp_rl.spaces.action import slot
 
-        self.robot_io = make_robot_io(embodiment, agent, control_mode)
+        if robot_io is None:
+            robot_io = make_robot_io(embodiment, agent, control_mode)
+        else:
+            robot_io.check(None, control_mode)
+        self.robot_io = robot_io
         self.embodiment = self.robot_io.emb
         self.control_mode = control_mode
         self.eef_reference = bool(eef_reference)
-        self._rot = slot("eef_rotation")
-        if self.eef_reference and not (self.robot_io.eef
-                                       and self.embodiment.state_mask()[self._rot].all()):
-            raise ValueError(f"eef_reference=True needs an embodiment with an 'eef_rotation' "
-                             f"slot; {embodiment!r} has none")
-        self._native_rot = (self.embodiment.field_slice("right_eef_rotation")
-                            if self.eef_reference else None)
+        self._multi = hasattr(robot_io, "ios")
+        ios = list(robot_io.ios.values()) if self._multi else [robot_io]
+        mask = self.embodiment.state_mask()
+        #: per arm: (side, its unified rotation slot, its native rotation field's slice)
+        self._rots = []
+        if self.eef_reference:
+            for io in ios:
+                rot = slot("eef_rotation" if io.side == "right" else "left_eef_rotation")
+                if not (io.eef and mask[rot].all()):
+                    raise ValueError(f"eef_reference=True needs an eef rotation slot on every "
+                                     f"arm; the {io.side} arm of {self.embodiment.name!r} has "
+                                     f"none")
+                self._rots.append((io.side, rot, self.embodiment.field_slice(
+                    io.eef_rotation_field)))
 
     def _apply_transform(self, state: torch.Tensor) -> torch.Tensor:
         out = state.clone()  # [*B, 200]
-        out[..., self._rot] = eef_rotation_to_reference(state[..., self._rot])
+        for _, rot, _ in self._rots:
+            out[..., rot] = eef_rotation_to_reference(state[..., rot])
         return out
 
     def _reset(self, tensordict, tensordict_reset):
@@ -159,9 +178,15 @@ class UnifiedActionTransform(Transform):
         rotation = None
         if self.eef_reference and self.control_mode == "pd_ee_pose":
             # (pd_joint_pos does not execute the eef dims: nothing to map back)
-            rotation = _from_reference_matrix(native[..., self._native_rot])  # [*B, 3, 3]
-        return self.robot_io.to_controller(native, control_mode=self.control_mode,
-                                           rotation=rotation)
+            rotation = {side: _from_reference_matrix(native[..., rot])  # [*B, 3, 3]
+                        for side, _, rot in self._rots}
+            if not self._multi:
+                (rotation,) = rotation.values()
+        out = self.robot_io.to_controller(native, control_mode=self.control_mode,
+                                          rotation=rotation)
+        if self._multi:  # agent key -> [*B, A_k]
+            return TensorDict(out, batch_size=action.shape[:-1])
+        return out
 
     def transform_action_spec(self, action_spec):
         return Unbounded((*action_spec.shape[:-1], keys.ACTION_DIM), device=action_spec.device)
@@ -312,7 +337,7 @@ def make_tactile_env(
     if unified_action:
         transforms.append(
             UnifiedActionTransform(embodiment=env.embodiment.name, control_mode=env.control_mode,
-                                   eef_reference=eef_reference, agent=env.ms_env.agent.uid)
+                                   eef_reference=eef_reference, robot_io=env.robot_io)
         )
     if history_length > 0:
         transforms.append(TactileHistoryTransform(length=history_length, stride=history_stride))
