@@ -135,3 +135,24 @@ def test_shear_sums_a_pads_shares_over_its_contacts(env):
     split = pad_forces([(0, 1.5), (1, 2.0), (0, 0.5)])
     assert np.abs(whole[:, 1:]).sum() > 0  # the plug's weight loads the pads tangentially
     np.testing.assert_allclose(split, whole, rtol=1e-6, atol=1e-9)
+
+
+def test_a_nan_contact_point_is_kept_not_dropped():
+    """A NaN impulse or separation reaches the sum (the sensors' force_finite turns False)."""
+    import math
+    import types
+
+    import numpy as np
+
+    from ttp_rl.envs.contact_forces import loaded_points
+
+    ok = types.SimpleNamespace(separation=0.0, impulse=np.array([0.0, 0.0, 1e-3]))
+    far = types.SimpleNamespace(separation=1.0, impulse=np.array([0.0, 0.0, 1e-3]))
+    loaded, force = loaded_points([ok, far], 100.0, 5e-4, 1e-6)
+    assert len(loaded) == 1 and force == pytest.approx((0.0, 0.0, 0.1))
+    nan_impulse = types.SimpleNamespace(separation=0.0, impulse=np.array([np.nan, 0.0, 0.0]))
+    loaded, force = loaded_points([ok, nan_impulse], 100.0, 5e-4, 1e-6)
+    assert len(loaded) == 2 and not math.isfinite(sum(force))
+    nan_separation = types.SimpleNamespace(separation=math.nan, impulse=ok.impulse)
+    loaded, _ = loaded_points([ok, nan_separation], 100.0, 5e-4, 1e-6)
+    assert len(loaded) == 2

@@ -43,15 +43,17 @@ def loaded_points(
 
     Returns:
         ``(loaded, force)``: ``(point, fx, fy, fz)`` per loaded point, with its force on the
-        pad (N, world), and their sum.
+        pad (N, world), and their sum. A point with a NaN separation or impulse is kept (the
+        sum is then NaN and the sensor's ``force_finite`` False): a fault is never dropped.
     """
     loaded = []
     fx = fy = fz = 0.0
     for pt in points:
-        if pt.separation <= max_sep:
+        if not pt.separation > max_sep:  # (NaN: kept)
             x, y, z = pt.impulse.tolist()
             x, y, z = x * sign, y * sign, z * sign
-            if abs(x) + abs(y) + abs(z) >= min_force:
+            size = abs(x) + abs(y) + abs(z)
+            if size >= min_force or size != size:  # loaded, or NaN
                 loaded.append((pt, x, y, z))
                 fx, fy, fz = fx + x, fy + y, fz + z
     return loaded, (fx, fy, fz)

@@ -12,7 +12,8 @@ key                                 value
 ``("observation", "tactile")``      float ``[hands, 351]``: unified touch in [0, 1]
 ``("observation", "tactile_available")``  bool ``[hands]``
 ``("observation", "tactile_native", uid)``  each sensor's native reading in its own shape
-                                    (gel pads ``[P, H, W]``, cell arrays ``[cells]``)
+                                    (gel pads ``[P, H, W]``, cell arrays ``[cells]``,
+                                    3-axis fingertips ``[n_fingers, 3]``)
 ``("observation", "image")``        uint8 ``[V, 3, H, W]`` (``obs_mode="rgb"`` only)
 ``"language_instruction"``          str (the task's instruction)
 ``"embodiment_id"``                 long ``[]``

@@ -326,18 +326,35 @@ class JointPositionIO(RobotIO):
             raise ValueError(f"embodiment {self.emb.name!r} gives the {self.side} robot "
                              f"{len(self._index)} native dims ({self._names}) but the agent has "
                              f"{n} active joints: {list(self._joint_index)}")
+        # the controller's joints need not be in qpos order (e.g. the allegro hand's): its
+        # action k drives the joint at native dim _to_controller[k]
+        controller = self.agent_of(ms_env).controller
+        subs = getattr(controller, "controllers", {"": controller})
+        names = [j.name for sub in subs.values() for j in getattr(sub, "joints", ())]
+        size = sum(int(sub.single_action_space.shape[0]) for sub in subs.values())
+        if sorted(names) != sorted(self._joint_index) or size != n:
+            raise ValueError(f"{self.emb.name}: JointPositionIO needs one controller action per "
+                             f"active joint; the controller drives {names} with {size} actions, "
+                             f"the agent's joints are {list(self._joint_index)} (write a RobotIO "
+                             f"subclass for this robot)")
+        self._to_controller = [self._index[self._joint_index[name]] for name in names]
 
     def native_list(self) -> list[float]:
         return self.robot_px.qpos.tolist()
 
+    def _order(self) -> list[int]:
+        order = getattr(self, "_to_controller", None)
+        if order is None:
+            raise RuntimeError(f"{type(self).__name__} ({self.emb.name}): bind() it to the env "
+                               f"first (the controller's joint order is read there)")
+        return order
+
     def to_controller(self, native, *, control_mode, rotation=None):
-        if len(self._index) == self.native_dim:
-            return native  # [*B, native_dim] joint targets
-        return native[..., self._index]  # [*B, joints]
+        return native[..., self._order()]  # [*B, joints], the controller's order
 
     def from_controller(self, action, state, *, control_mode):
         out = state.clone()
-        out[..., self._index] = action
+        out[..., self._order()] = action
         return out  # [*B, native_dim]
 
 

@@ -7,9 +7,19 @@ step and hands the list to each sensor's ``capture``. ``rest_contacts`` are the 
 no sensor (a task's own force metrics read them). :func:`make_projector` gives each sensor's
 projector into one hand's 351 taxels.
 
+The kinds and their native readings (``field[0]``):
+
+- ``gripper_gel_pad``: :class:`~ttp_rl.envs.tactile_sensor.ContactTactileSensor`, indentation
+  ``[P, H, W]`` (m);
+- ``inspire_piezo``: :class:`~ttp_rl.envs.cell_array.CellArraySensor`, raw counts ``[cells]``;
+- ``fingertip_3axis``: :class:`~ttp_rl.envs.fingertip_force.FingertipForceSensor`, force
+  ``[n_fingers, 3]`` (N, ``(u, v, normal)`` in each fingertip's frame, signed).
+
 Every sensor exposes, for the env: ``uid``, ``field`` / ``field_np`` (its native reading with
 ManiSkill's env batch of 1 in front, and that tensor's numpy memory), ``saturation`` (the
-reading's upper bound), ``force_rows`` ``[P, 3]``, ``normal_force`` and ``force_finite``.
+reading's bound), optionally ``signed`` (True: the reading spans ``[-saturation, saturation]``;
+absent / False: ``[0, saturation]``), ``force_rows`` ``[P, 3]`` (``(normal, u, v)``),
+``normal_force`` and ``force_finite``.
 """
 
 from __future__ import annotations
@@ -24,6 +34,8 @@ SENSOR_CLASSES: dict[str, tuple[str, str, str]] = {
     "gripper_gel_pad": (
         "ttp_rl.envs.tactile_sensor", "ContactTactileSensorConfig", "ContactTactileSensor"),
     "inspire_piezo": ("ttp_rl.envs.cell_array", "CellArraySensorConfig", "CellArraySensor"),
+    "fingertip_3axis": (
+        "ttp_rl.envs.fingertip_force", "FingertipForceSensorConfig", "FingertipForceSensor"),
 }
 
 
@@ -41,6 +53,8 @@ def build_sensor(spec: SensorSpec, scene, articulation, *, control_dt: float,
                   noise_std=float(spec.noise_std), **spec.options)
     if spec.kind == "gripper_gel_pad":
         kwargs.update(kind=spec.kind, control_dt=float(control_dt), gravity=tuple(gravity))
+    if spec.kind == "fingertip_3axis":
+        del kwargs["grid"]  # a 3-axis sensor has no taxel grid
     return getattr(mod, sensor_name)(getattr(mod, config_name)(**kwargs), scene, articulation)
 
 
@@ -48,7 +62,12 @@ def make_projector(spec: SensorSpec, sensor):
     """The projector of ``sensor`` (built from ``spec``) into one hand's ``[351]`` taxels.
 
     The env checks the reading is finite and the sensor model keeps it in its range, so the
-    projector's own (host-syncing) checks are off."""
+    projector's own (host-syncing) checks are off. Defaults taken from the sensor: a gel pad's
+    ``pad_shape``, a cell array's ``full_scale``; for ``fingertip_3axis``, ``finger_names`` from
+    the pads' names (each pad's ``name`` is its finger, e.g. ``"index"``; ``ValueError`` if a pad
+    is unnamed and ``spec.projector`` gives none) and ``force_ref`` a quarter of the sensor's
+    range (a normal force at the range's limit maps to ``1 - exp(-4)``, about 0.98).
+    """
     from ttp_rl.spaces.tactile_robot import make_tactile_projector
 
     kwargs = dict(spec.projector)
@@ -56,6 +75,14 @@ def make_projector(spec: SensorSpec, sensor):
         kwargs.setdefault("pad_shape", tuple(sensor.config.grid))
     if spec.kind == "inspire_piezo":
         kwargs.setdefault("full_scale", float(sensor.saturation))
+    if spec.kind == "fingertip_3axis":
+        if "finger_names" not in kwargs:
+            names = tuple(p.name for p in spec.pads)
+            if None in names:
+                raise ValueError(f"sensor {spec.uid!r}: name every fingertip pad by its finger "
+                                 f"(pad names {names}) or give projector={{'finger_names': ...}}")
+            kwargs["finger_names"] = names
+        kwargs.setdefault("force_ref", float(sensor.saturation) / 4)
     return make_tactile_projector(spec.kind, validate=False, **kwargs)
 
 
