@@ -17,7 +17,11 @@ training loop :func:`ttp_rl.train.trainer.train` with the paper's post-training 
 (:func:`ttp_rl.envs.actor.make_env_actor`) on the ID and OOD splits.
 ``<run_dir>/metrics.json`` holds ``id_success``, ``ood_success``, ``expert_id_success``,
 ``expert_ood_success``, ``episodes_per_split``, ``wall_s`` and the details (init, intervals,
-demo cache, evaluation).
+demo cache, evaluation). The final checkpoint ``<run_dir>/checkpoints/step_<N>/`` (safetensors +
+JSON) is a self-contained policy: its weights, ``ttp_config``, the normalisers' statistics and
+the env actor's settings (``extra_state.env_actor``: task, tactile or blind, replan interval,
+delta dims, the evaluation env's keyword arguments; :mod:`ttp_rl.envs.checkpoint_policy`), so
+``python -m ttp_rl.envs.evaluate TASK --policy <run_dir>`` evaluates it again.
 """
 
 from __future__ import annotations
@@ -162,6 +166,7 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.data.normalization import fit_state_normalizer
     from ttp_rl.data.samples import TactileChunkDataset, collate_batch
     from ttp_rl.envs.actor import make_env_actor, mask_tactile
+    from ttp_rl.envs.checkpoint_policy import ACTOR_STATE_KEY, actor_state, normalizer_tensors
     from ttp_rl.envs.demo_cache import ensure_demos, expert_report
     from ttp_rl.envs.evaluate import evaluate_policy
     from ttp_rl.envs.tasks import get_task
@@ -238,24 +243,27 @@ def run(cfg: DictConfig) -> dict:
     from torchrl.record.loggers import get_logger
 
     logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
-    extra = {f"normalizer.state.{k}": v for k, v in norms["state"].state_dict().items()}
-    extra.update({f"normalizer.action.{k}": v for k, v in norms["action"].state_dict().items()})
+    extra = normalizer_tensors(state_normalizer=norms["state"], action_normalizer=norms["action"])
+    # the evaluation env (step 3), also saved with the checkpoint for ttp_rl.envs.evaluate
+    kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride)
+    # the cameras render only at the policy's queries (the same inputs, much cheaper here)
+    kwargs["image_every"] = int(e.replan_interval or d.chunk)
+    actor = actor_state(task=spec.name, embodiment=spec.embodiment, tactile=bool(cfg.tactile),
+                        replan_interval=e.replan_interval, delta_dims=dims, env_kwargs=kwargs)
     try:
         result = train(model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
                        batches=batches, total_steps=sized.steps, dist_info=info,
                        grad_clip=t.grad_clip, autocast_dtype=bf16, run_dir=run_dir,
                        log_every=t.log_every, logger=logger, extra_tensors=lambda: extra,
                        extra_state={"config": OmegaConf.to_container(cfg, resolve=True),
-                                    "ttp_config": dataclasses.asdict(config)})
+                                    "ttp_config": dataclasses.asdict(config),
+                                    ACTOR_STATE_KEY: actor})
     except TrainingDiverged as err:
         raise SystemExit(f"training stopped: {err}") from None
     policy.eval()
 
     # 3. evaluation, ID and OOD, on unseen episodes
     n = int(e.episodes_per_split)
-    kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride)
-    # the cameras render only at the policy's queries (the same inputs, much cheaper here)
-    kwargs["image_every"] = int(e.replan_interval or d.chunk)
     t_eval = time.perf_counter()
     on_batch = None
     if cfg.log.rerun:

@@ -174,6 +174,9 @@ def test_evaluate_prints_one_json_line_last(capsys):
     assert 0.0 <= split["success_rate"]["low"] <= split["success_rate"]["high"] <= 1.0
     assert set(split["metrics"]) <= {"object_to_bin_dist", "peak_press_force", "stiffness"}
     assert len(report["splits"]["id"]["per_episode"]) == 1
+    row = report["splits"]["id"]["per_episode"][0]
+    assert split["faults"] == {"physics_unstable": int(row["physics_unstable"]),
+                               "action_clipped": int(row["action_clip_count"] > 0)}
 
 
 def test_touch_zeroed_hides_every_reading():

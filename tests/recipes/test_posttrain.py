@@ -56,3 +56,12 @@ def test_end_to_end_soft_hard(tmp_path):
     assert "franka_inspire" in json.dumps(info)  # the demos carry the task's embodiment
     report = json.loads((tmp_path / "run" / "eval_policy.json").read_text())
     assert set(report["splits"]) == {"id", "ood"}
+    # the run's final checkpoint is a policy the evaluation command runs on its own
+    from ttp_rl.envs.evaluate import main
+
+    again = main(["SoftHard-v1", "--policy", str(tmp_path / "run"), "--episodes", "1",
+                  "--split", "ood"])
+    assert again["policy"] == str(tmp_path / "run") and again["checkpoint"]["step"] == 2
+    assert again["checkpoint"]["tactile"] is True and again["checkpoint"]["replan_interval"] == 12
+    assert again["splits"]["ood"]["env_id"] == "SoftHardOOD-v1"
+    assert again["splits"]["ood"]["per_episode"][0]["steps"] <= 110  # the run's episode length

@@ -5,10 +5,24 @@ One command for every registered task (:mod:`ttp_rl.envs.tasks`)::
     python -m ttp_rl.envs.evaluate SoftHard-v1 --policy expert --episodes 50 --seed 0
     python -m ttp_rl.envs.evaluate SoftHard --policy expert_blind --split ood
 
+    python -m ttp_rl.envs.evaluate SoftHard --policy outputs/posttrain/SoftHard/<run> --episodes 50
+
 ``--policy``: ``expert`` (the task's scripted expert), ``expert_blind`` (the same expert with its
 touch zeroed, :class:`TouchZeroed`; proprioception kept), ``random`` (uniform controller
-actions). The last line printed is one JSON object: ``task``, ``policy``, ``episodes``,
-``seed`` and per split the success rate with its 95% Wilson interval and the task's metrics
+actions), or a post-trained TTP checkpoint: a ``recipes/posttrain.py`` run directory, its
+``checkpoints/`` folder, one ``step_<N>`` folder or a file in it
+(:func:`ttp_rl.envs.checkpoint_policy.load_checkpoint_policy`: weights, model config,
+normalisers and the env actor's settings, all read from the checkpoint). A checkpoint's policy
+runs as post-training evaluated it: the env built with the checkpoint's
+:func:`~ttp_rl.envs.transforms.make_tactile_env` keyword arguments (history length / stride,
+RGB at the model's image size, ``image_every`` = the replan interval, its episode length and task
+keyword arguments), its input tactile-masked if it is the blind variant, bf16 autocast where the
+CPU does bf16 natively (:func:`ttp_rl.train.precision.resolve_precision`), and the torch RNG of
+its flow sampling seeded with ``--seed`` at the start of every split (same checkpoint and seed:
+same report). A checkpoint of another task or embodiment is refused, naming both. The last line
+printed is one JSON object: ``task``, ``policy`` (the name, or the path as given), ``episodes``,
+``seed`` (a checkpoint's also ``checkpoint``: the folder read, its step, tactile, replan
+interval) and per split the success rate with its 95% Wilson interval and the task's metrics
 with 95% Student-t intervals.
 
 For each split: a fresh env (``make_tactile_env``), seeded once with the split's fixed seed, a
@@ -132,7 +146,8 @@ def evaluate_policy(
 
     Returns:
         ``{"seed", "episodes", "splits": {name: {"env_id", "success_rate", "metrics",
-        "per_episode"}}}``.
+        "faults", "per_episode"}}}`` (``faults``: the episodes that ended in a physics fault, and
+        those with clipped controller actions).
     """
     from torchrl.collectors import Collector
 
@@ -175,6 +190,9 @@ def evaluate_policy(
                 for name in metrics
                 if all(name in r for r in results)
             },
+            # episodes a fault ended or touched: physics blow-ups, clipped controller actions
+            "faults": {"physics_unstable": sum(r["physics_unstable"] for r in results),
+                       "action_clipped": sum(r["action_clip_count"] > 0 for r in results)},
             "per_episode": results,
         }
         logger.info("%s (%s): success %.2f", split, env_id, summary["success_rate"]["mean"])
@@ -235,24 +253,50 @@ def task_policy_factory(spec, policy: str, *, seed: int = 0) -> Callable:
             return TouchZeroed(expert, touch_info=spec.touch_info)
 
         return make
-    raise ValueError(f"unknown policy {policy!r}; expected one of {list(POLICIES)}")
+    raise ValueError(f"unknown policy {policy!r}; expected one of {list(POLICIES)} or the path "
+                     "of a post-training checkpoint")
+
+
+def _checkpoint_policy(spec, path: str, *, seed: int, autocast_dtype):
+    """``(factory, env kwargs, report entry)`` of a checkpoint's policy on the task ``spec``;
+    each ``factory()`` call (once per split) re-seeds the torch RNG with ``seed``."""
+    from ttp_rl.envs.checkpoint_policy import load_checkpoint_policy
+
+    ck = load_checkpoint_policy(path)
+    ck.check_task(spec)
+
+    def make():
+        torch.manual_seed(seed)  # the sampler's noise: episode i of a split is reproducible
+        return ck.make_actor(autocast_dtype=autocast_dtype)
+
+    entry = {"path": str(ck.path), "step": ck.step, "tactile": ck.tactile,
+             "replan_interval": ck.replan_interval}
+    return make, ck.env_kwargs, entry
 
 
 def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed: int = 0,
                   split: str | None = None, env_kwargs: Mapping | None = None,
-                  out_path: str | Path | None = None) -> dict:
-    """:func:`evaluate_policy` of a named ``policy`` on a registered task's splits.
+                  out_path: str | Path | None = None,
+                  autocast_dtype: torch.dtype | None = None) -> dict:
+    """:func:`evaluate_policy` of ``policy`` on a registered task's splits.
 
     Args:
         task: a task name or env id (:func:`ttp_rl.envs.tasks.get_task`).
 
     Keyword Args:
-        policy: ``expert``, ``expert_blind`` or ``random``.
-        episodes, seed, env_kwargs, out_path: as :func:`evaluate_policy`.
+        policy: ``expert``, ``expert_blind``, ``random`` or the path of a post-training
+            checkpoint (:func:`ttp_rl.envs.checkpoint_policy.load_checkpoint_policy`; its env
+            keyword arguments, updated with ``env_kwargs``; ``ValueError`` naming both tasks
+            when it was trained on another task or embodiment).
+        episodes, seed, env_kwargs, out_path: as :func:`evaluate_policy` (a checkpoint's flow
+            sampling is seeded with ``seed`` at each split's start, the caller's torch RNG
+            state restored afterwards).
         split: ``"id"`` or ``"ood"`` (``None``: both, where the task has an OOD split).
+        autocast_dtype: a checkpoint policy's CPU autocast dtype (``None``: fp32).
 
     Returns:
-        :func:`evaluate_policy`'s report with ``task`` and ``policy`` added.
+        :func:`evaluate_policy`'s report with ``task`` and ``policy`` (and, for a checkpoint,
+        ``checkpoint``: the folder read, its step, tactile, replan interval) added.
     """
     from ttp_rl.envs.tasks import get_task
 
@@ -262,13 +306,19 @@ def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed
         if split not in splits:
             raise ValueError(f"task {spec.name!r} has splits {list(splits)}, not {split!r}")
         splits = {split: splits[split]}
-    kwargs = dict(env_kwargs or {})
-    if policy == "random":
-        kwargs.setdefault("unified_action", False)  # uniform over the controller's bounds
-    report = evaluate_policy(task_policy_factory(spec, policy, seed=seed), splits=splits,
-                             episodes=episodes, seed=seed, metrics=spec.metrics,
-                             env_kwargs=kwargs, out_path=None)
-    report = {"task": spec.name, "policy": policy, **report}
+    extra = {}
+    if policy in POLICIES:
+        factory, kwargs = task_policy_factory(spec, policy, seed=seed), {}
+        if policy == "random":
+            kwargs["unified_action"] = False  # uniform over the controller's bounds
+    else:
+        factory, kwargs, extra["checkpoint"] = _checkpoint_policy(
+            spec, policy, seed=seed, autocast_dtype=autocast_dtype)
+    kwargs = {**kwargs, **dict(env_kwargs or {})}
+    with torch.random.fork_rng(devices=[]):
+        report = evaluate_policy(factory, splits=splits, episodes=episodes, seed=seed,
+                                 metrics=spec.metrics, env_kwargs=kwargs, out_path=None)
+    report = {"task": spec.name, "policy": str(policy), **extra, **report}
     if out_path is not None:
         path = Path(out_path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -284,13 +334,17 @@ def summary(report: dict) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
-    """``python -m ttp_rl.envs.evaluate TASK --policy P --episodes N --seed S [--split]``."""
+    """``python -m ttp_rl.envs.evaluate TASK --policy P|CHECKPOINT --episodes N --seed S
+    [--split]``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m ttp_rl.envs.evaluate",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("task", help="task name or env id (e.g. SoftHard, SoftHard-v1)")
-    parser.add_argument("--policy", default="expert", choices=POLICIES)
+    parser.add_argument("--policy", default="expert",
+                        help=f"{' | '.join(POLICIES)} | the path of a post-training checkpoint "
+                             "(a recipes/posttrain.py run directory, its checkpoints/ folder or "
+                             "one step_<N> folder)")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--split", choices=("id", "ood"), default=None)
@@ -303,12 +357,34 @@ def main(argv: Sequence[str] | None = None) -> dict:
     try:
         from ttp_rl.envs.tasks import get_task
 
-        get_task(args.task)
+        spec = get_task(args.task)
     except KeyError as err:
         parser.error(str(err.args[0]))
+    autocast_dtype = None
+    if args.policy not in POLICIES:
+        if not Path(args.policy).exists():
+            parser.error(f"--policy {args.policy!r} is neither a policy name "
+                         f"({', '.join(POLICIES)}) nor an existing checkpoint path")
+        from ttp_rl.envs.checkpoint_policy import ACTOR_STATE_KEY, checkpoint_policy_state
+        from ttp_rl.train.checkpoint import CheckpointError
+        from ttp_rl.train.precision import resolve_precision
+
+        try:  # the metadata checked before any env is built
+            folder, extra = checkpoint_policy_state(args.policy)
+        except CheckpointError as err:
+            parser.error(f"--policy {args.policy!r}: {err}")
+        trained = extra[ACTOR_STATE_KEY]
+        if (trained["task"], trained["embodiment"]) != (spec.name, spec.embodiment):
+            parser.error(f"--policy {args.policy!r} ({folder}) was post-trained on task "
+                         f"{trained['task']!r} (embodiment {trained['embodiment']!r}), not on "
+                         f"task {spec.name!r} (embodiment {spec.embodiment!r})")
+        precision = resolve_precision("auto", device="cpu")  # as post-training's train.bf16=auto
+        logger.info("precision %s: %s", precision.name, precision.reason)
+        autocast_dtype = precision.dtype
     env_kwargs = {"reconfigure_on_reset": True} if args.reconfigure else None
     report = evaluate_task(args.task, policy=args.policy, episodes=args.episodes, seed=args.seed,
-                           split=args.split, env_kwargs=env_kwargs, out_path=args.out)
+                           split=args.split, env_kwargs=env_kwargs, out_path=args.out,
+                           autocast_dtype=autocast_dtype)
     sys.stdout.write(json.dumps(summary(report)) + "\n")  # the CLI's result: its last line
     return report
 
