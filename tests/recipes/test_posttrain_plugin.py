@@ -213,8 +213,9 @@ def test_custom_pipeline_example():
 
     from ttp_rl.modules import get_config
 
+    # the default text length (no override): every task's instruction fits it
     config = get_config("tiny", width=64, expert_width=32, depth=1, heads=2, chunk=8, history=2,
-                        image_size=32, patch_size=8, max_text_len=40)
+                        image_size=32, patch_size=8)
     batches = custom_pipeline.main(frames_per_batch=8, total_frames=16, config=config,
                                    max_episode_steps=30)
     assert len(batches) == 2
@@ -223,3 +224,30 @@ def test_custom_pipeline_example():
     assert b.get(keys.ACTION_CHUNK_KEY).shape == (8, 8, keys.ACTION_DIM)
     assert b.get(keys.IMAGE_KEY).shape == (8, 1, 3, 32, 32)
     assert b.get(keys.TACTILE_HISTORY_KEY).shape == (8, 2, keys.NUM_HANDS, keys.NUM_TAXELS)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_custom_pipeline_example_runs_as_documented():
+    """``python examples/custom_pipeline.py``, no arguments, as the README tells a user to."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / "custom_pipeline.py")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "batch 2: 24 frames" in out.stderr + out.stdout
+
+
+@pytest.mark.sim
+def test_every_tasks_instruction_fits_every_preset():
+    """Each registered task's instruction, with its begin / end tokens, fits the text length of
+    every model preset (the tokenizer refuses longer ones)."""
+    from ttp_rl.envs.tasks import TASKS, get_task
+    from ttp_rl.modules import CONFIGS
+    from ttp_rl.modules.tokenizer import tokenize_instructions
+
+    for name in TASKS:
+        text = get_task(name).instruction
+        for preset, make in CONFIGS.items():
+            tokens, mask = tokenize_instructions([text], make().max_text_len)
+            assert int(mask.sum()) == len(text.encode()) + 2, (name, preset)

@@ -74,7 +74,7 @@ class TTPConfig:
     image_size: int = 64
     patch_size: int = 4
     num_views: int = 1
-    max_text_len: int = 32
+    max_text_len: int = 64
     vocab_size: int = 259
     chunk: int = 32
     history: int = 4
@@ -184,7 +184,7 @@ class TTPConfig:
     def small(cls, **changes) -> TTPConfig:
         """A mid-size model: width 768 (experts 384), 8 layers, 128x128 images in 8x8 patches."""
         base = dict(width=768, expert_width=384, depth=8, heads=12, image_size=128, patch_size=8,
-                    max_text_len=48)
+                    max_text_len=64)
         return cls(**{**base, **changes})
 
     @classmethod
