@@ -42,6 +42,8 @@ _LAZY = {
     "TactilePadConfig": "ttp_rl.envs.pads",
     "PlugInExpert": "ttp_rl.envs.experts.plug_in",
     "SoftHardExpert": "ttp_rl.envs.experts.soft_hard",
+    "PlugInGraspExpert": "ttp_rl.envs.experts.plug_in_grasp",
+    "compare_reports": "ttp_rl.envs.compare",
     "TaskSpec": "ttp_rl.envs.task_spec",
     "SensorSpec": "ttp_rl.envs.task_spec",
     "RobotSpec": "ttp_rl.envs.task_spec",

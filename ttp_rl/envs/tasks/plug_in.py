@@ -29,7 +29,7 @@ from ttp_rl.envs.pads import panda_gel_pads  # noqa: E402
 from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
 from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
 
-__all__ = ["TactilePlugInEnv", "TactilePlugInOODEnv", "PLUG_IN_INSTRUCTION"]
+__all__ = ["TactilePlugInEnv", "TactilePlugInOODEnv", "PLUG_IN", "PLUG_IN_INSTRUCTION"]
 
 PLUG_IN_INSTRUCTION = "insert the plug into the socket"
 #: the task's declaration (its sensor's grid and noise follow the env's keyword arguments)
@@ -106,6 +106,14 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
         start_offset_x: range of the plug's start distance in front of the socket mouth (m).
         start_offset_yz: half-range of the plug's lateral / vertical start offset (m; default 0).
         start_yaw: half-range of the plug's start yaw error (rad; default 0).
+        grasp_height: the tcp's nominal height above the plug base's centre (m; 0: the pads
+            cover the base's whole 24 mm side, so their imprint does not show the grasp height).
+        grasp_offset_z: half-range of the grasp height's deviation ``s`` from nominal, drawn per
+            episode (m; default 0). The tcp starts where the nominal grasp on the socket axis
+            puts it, so the plug starts ``s`` below the axis; ``grasp_shift`` keeps ``s``
+            (privileged, for tests).
+        grip_friction: friction coefficient of the finger pads and the plug (``None``: the
+            scene's 0.3); a gel pad's rubber grips at about 1.
 
     ``info`` carries ``success``, ``fail``, ``obj_to_goal_dist``, ``obj_to_goal_angle``,
     ``insertion_depth`` (m, along the socket axis, > 0 inside), ``plug_socket_force`` (N),
@@ -132,6 +140,9 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
         start_offset_x: tuple[float, float] = (0.03, 0.06),
         start_offset_yz: float = 0.0,
         start_yaw: float = 0.0,
+        grasp_height: float = 0.0,
+        grasp_offset_z: float = 0.0,
+        grip_friction: float | None = None,
         **kwargs,
     ) -> None:
         if not clearance > 0:
@@ -144,6 +155,8 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
         self.start_offset_x = tuple(float(x) for x in start_offset_x)
         self.start_offset_yz = float(start_offset_yz)
         self.start_yaw = float(start_yaw)
+        self.grasp_height, self.grasp_offset_z = float(grasp_height), float(grasp_offset_z)
+        self.grip_friction = None if grip_friction is None else float(grip_friction)
         kwargs.setdefault("robot_init_qpos_noise", 0.0)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
@@ -176,10 +189,19 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
                 .get_collision_shapes()
             ):
                 shape.set_contact_offset(self.contact_offset)
+        grip = (None if self.grip_friction is None else
+                sapien.physx.PhysxMaterial(self.grip_friction, self.grip_friction, 0.0))
         for link in self.agent.robot.get_links():
             if "finger" in link.name:
                 for shape in link._objs[0].get_collision_shapes():
                     shape.set_contact_offset(self.contact_offset)
+                    if grip is not None:
+                        shape.set_physical_material(grip)
+        if grip is not None:
+            body = self.charger._objs[0].find_component_by_type(
+                sapien.physx.PhysxRigidBaseComponent)
+            for shape in body.get_collision_shapes():
+                shape.set_physical_material(grip)
         self.load_tactile()
         self.tactile = self.tactile_sensors["gel_pads"]
         self._plug_body, self._socket_body = (
@@ -212,13 +234,23 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
             pos[:, 0] += -back * c - lat[:, 0] * s
             pos[:, 1] += -back * s + lat[:, 0] * c
             pos[:, 2] += lat[:, 1]
+            # the grasp's height on the plug: nominal grasp_height + s (s drawn per episode); the
+            # tcp starts where the nominal grasp on the socket axis puts it, so the plug starts
+            # s below the axis (only its imprint on the pads tells s)
+            grip = torch.zeros(b) + self.grasp_height
+            if self.grasp_offset_z > 0:
+                shift = randomization.uniform(-self.grasp_offset_z, self.grasp_offset_z, size=(b,))
+                grip = grip + shift
+                pos[:, 2] -= shift
+            self.grasp_shift = grip - self.grasp_height  # [b] (m), privileged
             plug_q = _yaw_quat(yaw)
             self.charger.set_pose(Pose.create_from_pq(pos, plug_q))
             self.charger.set_linear_velocity(torch.zeros(b, 3))
             self.charger.set_angular_velocity(torch.zeros(b, 3))
             # arm: IK for the tcp gripping the plug base from above, fingers on the base's sides
+            grip_p = [_GRIP_OFFSET[0], _GRIP_OFFSET[1], _GRIP_OFFSET[2] + float(grip[0])]
             tcp_world = self.charger.pose * sapien.Pose(
-                p=list(_GRIP_OFFSET), q=[0.0, 1.0, 0.0, 0.0]
+                p=grip_p, q=[0.0, 1.0, 0.0, 0.0]
             )  # tcp z points down, y along the plug's y
             qpos = self._solve_grasp_ik(tcp_world)
             half_width = float(self._base_size[1])
@@ -348,3 +380,4 @@ class TactilePlugInOODEnv(TactilePlugInEnv):
 
     def __init__(self, *args, socket_color=(0.02, 0.02, 0.02, 1.0), **kwargs) -> None:
         super().__init__(*args, socket_color=socket_color, **kwargs)
+
