@@ -11,3 +11,7 @@ task:
   eval_episodes: 50      # per split
   env: {}                # the ManiSkill task's keyword arguments (its defaults)
   expert: {}             # the scripted expert's keyword arguments (PlugInGraspExpert's defaults)
+# sized for 20 minutes on a 2-core CPU: 9 minutes of optimisation (train.time_budget_s sizes the
+# steps to a timed one), the rest demos, the policy's and the expert's 50 + 50 episodes
+train:
+  time_budget_s: 540
