@@ -95,3 +95,33 @@ def test_an_episode_depends_on_its_seed_alone():
     assert run(7, 2) == first  # the same evaluation twice: identical outcomes
     second_seed = int(np.random.default_rng(7).integers(2**31))  # episode 1's seed
     assert run(second_seed, 1)[0] == first[1]  # episode 1 without episode 0 before it
+
+
+def test_the_policys_inputs_carry_no_privileged_key():
+    """The env actor a post-trained TTP runs as reads observation keys only (no object or goal
+    pose, nothing under "info"), and acts on a TensorDict holding only those keys."""
+    from ttp_rl.envs.actor import make_env_actor
+    from ttp_rl.envs.transforms import make_tactile_env
+    from ttp_rl.modules import get_config, make_ttp_policy
+    from ttp_rl.spaces import EMBODIMENTS, Normalizer
+
+    config = get_config("tiny", width=32, expert_width=16, depth=1, heads=2, image_size=32,
+                        patch_size=8, num_denoise_steps=2, chunk=8, history=2)
+    norms = [Normalizer(num_embodiments=len(EMBODIMENTS), dim=keys.ACTION_DIM) for _ in "sa"]
+    for norm in norms:
+        norm.fitted[:] = True  # identity
+    actor = make_env_actor(make_ttp_policy(config), state_normalizer=norms[0],
+                           action_normalizer=norms[1], chunk=8, replan_interval=4)
+    flat = [k if isinstance(k, tuple) else (k,) for k in actor.in_keys]
+    assert not any(k[0] == keys.ENV_INFO_KEY for k in flat)
+    assert not any(name in k for k in flat for name in ("plug_pose", "goal_pose"))
+    env = make_tactile_env(GRASP_ID, obs_mode="rgb", history_length=2, history_stride=2,
+                           max_episode_steps=4, env_kwargs={"sensor_configs": {"width": 32,
+                                                                                "height": 32}})
+    try:
+        td = env.reset()
+        seen = td.select(*actor.in_keys, "is_init", strict=True)
+        out = actor(seen)  # nothing else is there to read
+        assert out[keys.ACTION_KEY].shape == (keys.ACTION_DIM,)
+    finally:
+        env.close()
