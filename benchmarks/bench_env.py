@@ -133,6 +133,18 @@ def _paired(refs: list[dict], tacs: list[dict]) -> tuple[float, float]:
             round(statistics.median(r["cpu_us"] / t["cpu_us"] for r, t in pairs), 3))
 
 
+def _alternate(bench_ref, bench_ours, steps: int, repeats: int, seed: int):
+    """A short warm-up of each (first steps allocate), then ``repeats`` runs alternating between
+    the reference and ours, run ``r`` with seed ``seed + r``: ``(ref runs, our runs)``."""
+    bench_ref(min(steps, 20), seed)
+    bench_ours(min(steps, 20), seed)
+    refs, tacs = [], []
+    for r in range(repeats):
+        refs.append(bench_ref(steps, seed + r))
+        tacs.append(bench_ours(steps, seed + r))
+    return refs, tacs
+
+
 def _median(runs: list[dict], key: str) -> float:
     return statistics.median(x[key] for x in runs)
 
@@ -226,12 +238,8 @@ def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) 
         return {"steps_per_s": steps / total, "cpu_us": cpu / steps * 1e6, "resets": resets,
                 "sensor_us_per_step": (capture.total + projector.total) / steps * 1e6}
 
-    bench_gym(ref, _press_actions(min(steps, 20), seed), seed)
-    bench_ours(min(steps, 20), seed)
-    refs, tacs = [], []
-    for r in range(repeats):
-        refs.append(bench_gym(ref, _press_actions(steps, seed + r), seed + r))
-        tacs.append(bench_ours(steps, seed + r))
+    refs, tacs = _alternate(lambda n, sd: bench_gym(ref, _press_actions(n, sd), sd), bench_ours,
+                            steps, repeats, seed)
     ref.close()
     ours.close()
     ratio, cpu_ratio = _paired(refs, tacs)
@@ -262,13 +270,8 @@ def run(obs_mode: str, steps: int, repeats: int, seed: int, fast_step: bool = Fa
         env_kwargs={"robot_uids": COMMON["robot_uids"]},
         fast_step=fast_step,
     )
-    # warm-up (first steps allocate)
-    bench_plugcharger(ref, min(steps, 20), seed)
-    bench_tactile(ours, min(steps, 20), seed)
-    refs, tacs = [], []
-    for r in range(repeats):
-        refs.append(bench_plugcharger(ref, steps, seed + r))
-        tacs.append(bench_tactile(ours, steps, seed + r))
+    refs, tacs = _alternate(lambda n, sd: bench_plugcharger(ref, n, sd),
+                            lambda n, sd: bench_tactile(ours, n, sd), steps, repeats, seed)
     ref.close()
     ours.close()
 

@@ -51,7 +51,7 @@ import_sapien()  # before mani_skill imports sapien
 
 from mani_skill.sensors.base_sensor import BaseSensor, BaseSensorConfig  # noqa: E402
 
-from ttp_rl.envs.contact_forces import world_to_pad  # noqa: E402
+from ttp_rl.envs.contact_forces import loaded_points, world_to_pad  # noqa: E402
 from ttp_rl.envs.pads import TactilePadConfig, pad_shapes  # noqa: E402
 
 __all__ = ["FingertipForceSensorConfig", "FingertipForceSensor"]
@@ -119,6 +119,7 @@ class FingertipForceSensor(BaseSensor):
                        tuple(np.cross(p.normal, p.u_axis).tolist())) for p in config.pads]
         self.num_fingers = len(config.pads)
         self._inv_dt = 1.0 / float(scene.timestep)
+        self._min_force = config.min_impulse * self._inv_dt  # (N) a loaded point's least force
         self.saturation = float(config.max_force)  # the range's bound (the env's spec)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.setup()
@@ -142,23 +143,6 @@ class FingertipForceSensor(BaseSensor):
         self._counts = [0] * n
         self.rest_contacts = []
 
-    def _load(self, points, sign: float) -> tuple[float, float, float, int]:
-        """The summed force (N, world, on the fingertip) of one contact's loaded points and
-        their count. A non-finite impulse is kept (it makes the reading non-finite), never
-        dropped: the env then sees the fault."""
-        max_sep, min_impulse = self.config.max_separation, self.config.min_impulse
-        fx = fy = fz = 0.0
-        count = 0
-        for pt in points:
-            if pt.separation > max_sep:  # speculative (a NaN separation is not skipped here)
-                continue
-            x, y, z = pt.impulse.tolist()
-            size = abs(x) + abs(y) + abs(z)
-            if size >= min_impulse or size != size:  # loaded, or NaN
-                fx, fy, fz = fx + x * sign, fy + y * sign, fz + z * sign
-                count += 1
-        return fx, fy, fz, count
-
     def capture(self, contacts=None) -> None:
         """Read one step's contacts (``scene.px.get_contacts()`` if not given) into forces."""
         if contacts is None:
@@ -167,7 +151,7 @@ class FingertipForceSensor(BaseSensor):
         net = [[0.0, 0.0, 0.0] for _ in range(n)]  # per fingertip (world, N, on it)
         counts = [0] * n
         rest = []
-        pad_of, inv_dt = self._pad_of, self._inv_dt
+        pad_of, inv_dt, cfg = self._pad_of, self._inv_dt, self.config
         for contact in contacts:
             s0, s1 = contact.shapes
             hit = pad_of.get(id(s0))
@@ -177,7 +161,10 @@ class FingertipForceSensor(BaseSensor):
                 if hit is None:
                     rest.append(contact)
                     continue
-            fx, fy, fz, count = self._load(contact.points, sign)
+            # (a NaN point is kept: the reading turns non-finite and the env sees the fault)
+            loaded, (fx, fy, fz) = loaded_points(contact.points, sign, cfg.max_separation,
+                                                 self._min_force)
+            count = len(loaded)
             if not count:
                 continue
             for i in hit:
@@ -191,7 +178,6 @@ class FingertipForceSensor(BaseSensor):
                 fn, fu, fv = world_to_pad(q, self._axes[i], tuple(net[i]))
                 rows[i] = [-fn, fu, fv]  # pressing: f points into the pad, -f . n > 0
         force = np.array(rows, np.float32)  # [n_fingers, 3] (normal, u, v)
-        cfg = self.config
         if any(counts) or cfg.noise_std > 0:
             field_np = force[None][:, :, [1, 2, 0]]  # [1, n_fingers, 3] (u, v, normal), a copy
             if cfg.noise_std > 0:

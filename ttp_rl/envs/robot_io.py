@@ -315,6 +315,7 @@ class JointPositionIO(RobotIO):
         self._names = names
         #: this robot's native dims, in its joint order
         self._index = [i for n in names for i in range(self.native_dim)[self.field(n)]]
+        self._to_controller: list[int] | None = None  # read from the controller at bind()
 
     def native_fields(self) -> list[str]:
         return list(self._names)
@@ -343,7 +344,7 @@ class JointPositionIO(RobotIO):
         return self.robot_px.qpos.tolist()
 
     def _order(self) -> list[int]:
-        order = getattr(self, "_to_controller", None)
+        order = self._to_controller
         if order is None:
             raise RuntimeError(f"{type(self).__name__} ({self.emb.name}): bind() it to the env "
                                f"first (the controller's joint order is read there)")

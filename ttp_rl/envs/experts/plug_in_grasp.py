@@ -123,8 +123,8 @@ class PlugInGraspExpert(TensorDictModuleBase):
         k = st["k"]
         read = k == self.settle  # the imprint of the settled grasp
         if read.any():
-            coverage, touched = imprint_coverage(td.get(GEL_PADS).reshape(b, *td.get(
-                GEL_PADS).shape[-3:]))  # [b]
+            field = td.get(GEL_PADS)  # [b, 2, 16, 12]
+            coverage, touched = imprint_coverage(field.reshape(b, *field.shape[-3:]))  # [b]
             h0, h1, h2 = self.height_fit
             s_hat = torch.where(touched, h0 + coverage * (h1 + h2 * coverage), torch.zeros(b))
             st["s_hat"] = torch.where(read, s_hat, st["s_hat"])
