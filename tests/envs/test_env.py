@@ -98,7 +98,7 @@ def test_deterministic_for_a_seed(env):
 
 def test_reconfigure_on_reset_makes_an_episode_depend_on_its_seed_alone():
     """With ``reconfigure_on_reset`` the expert's episode (grasp included: contact starts at
-    about step 22) is bit-identical whatever ran in the env before it."""
+    the first step) is bit-identical whatever ran in the env before it."""
     from ttp_rl.envs.experts.plug_in import PlugInExpert
     from ttp_rl.envs.transforms import make_tactile_env
 

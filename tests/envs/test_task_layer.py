@@ -155,11 +155,11 @@ def test_an_unknown_task_lists_the_registered_ones(capsys):
     from ttp_rl.envs.evaluate import main
     from ttp_rl.envs.tasks import get_task
 
-    with pytest.raises(KeyError, match="registered tasks: PlugIn, PlugInGrasp, SoftHard"):
+    with pytest.raises(KeyError, match="registered tasks: PlugIn, PlugInAxial, SoftHard"):
         get_task("Peeling")
     with pytest.raises(SystemExit):
         main(["Peeling", "--episodes", "1"])
-    assert "registered tasks: PlugIn, PlugInGrasp, SoftHard" in capsys.readouterr().err
+    assert "registered tasks: PlugIn, PlugInAxial, SoftHard" in capsys.readouterr().err
 
 
 def test_evaluate_prints_one_json_line_last(capsys):

@@ -12,7 +12,8 @@ Public names (resolved lazily):
 - :class:`ContactTactileSensor`, :class:`ContactTactileSensorConfig`
   (``ttp_rl.envs.tactile_sensor``)
 - :class:`TactilePadConfig` (``ttp_rl.envs.pads``)
-- :class:`PlugInExpert` (``ttp_rl.envs.experts.plug_in``), :class:`SoftHardExpert`
+- :class:`PlugInExpert` (``ttp_rl.envs.experts.plug_in``), :class:`PlugInAxialExpert`
+  (``ttp_rl.envs.experts.plug_in_axial``), :class:`SoftHardExpert`
   (``ttp_rl.envs.experts.soft_hard``)
 - :class:`TaskSpec`, :class:`SensorSpec`, :class:`RobotSpec` (``ttp_rl.envs.task_spec``),
   :func:`get_task` (``ttp_rl.envs.tasks``): the task declarations
@@ -42,7 +43,7 @@ _LAZY = {
     "TactilePadConfig": "ttp_rl.envs.pads",
     "PlugInExpert": "ttp_rl.envs.experts.plug_in",
     "SoftHardExpert": "ttp_rl.envs.experts.soft_hard",
-    "PlugInGraspExpert": "ttp_rl.envs.experts.plug_in_grasp",
+    "PlugInAxialExpert": "ttp_rl.envs.experts.plug_in_axial",
     "compare_reports": "ttp_rl.envs.compare",
     "TaskSpec": "ttp_rl.envs.task_spec",
     "SensorSpec": "ttp_rl.envs.task_spec",

@@ -60,6 +60,10 @@ def compare_reports(a: dict, b: dict) -> dict:
         rb = [bool(r["success"]) for r in sb["per_episode"]]
         if len(ra) != len(rb):
             raise ValueError(f"split {split!r}: {len(ra)} vs {len(rb)} episodes")
+        for i, (ea, eb) in enumerate(zip(sa["per_episode"], sb["per_episode"])):
+            if "seed" in ea and "seed" in eb and ea["seed"] != eb["seed"]:
+                raise ValueError(f"split {split!r}, episode {i}: seeds {ea['seed']!r} vs "
+                                 f"{eb['seed']!r} (not the same episodes)")
         a_only = sum(x and not y for x, y in zip(ra, rb))
         b_only = sum(y and not x for x, y in zip(ra, rb))
         n = len(ra)

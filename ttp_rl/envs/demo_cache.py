@@ -4,7 +4,8 @@
 collect_episodes`) and writes them with :class:`ttp_rl.data.writer.LeRobotWriter`; later calls
 with the same arguments reuse the folder. :func:`expert_report` evaluates the expert on a task's
 splits (:func:`ttp_rl.envs.evaluate.evaluate_policy`), cached as JSON. A cache entry is named by
-the task, the seed, the count and a hash of every keyword argument that shapes it, and is
+the task, the seed, the count and a hash of every keyword argument that shapes it (and the
+task's :attr:`~ttp_rl.envs.task_spec.TaskSpec.revision`), and is
 written to a temporary sibling and renamed into place: a killed run leaves no half-written cache.
 The root is ``cache_dir``, else ``$TTP_RL_CACHE/demos``, else ``~/.cache/ttp_rl/demos``.
 """
@@ -83,7 +84,7 @@ def ensure_demos(task: str, *, episodes: int, seed: int, env_kwargs: Mapping,
 
     spec = get_task(task)
     expert_kwargs = dict(expert_kwargs or {})
-    tag = _key(env=dict(env_kwargs), expert=expert_kwargs)
+    tag = _key(env=dict(env_kwargs), expert=expert_kwargs, revision=spec.revision)
     name = f"{spec.env_id}-seed{seed}-n{episodes}-{tag}"
     root = cache_root(cache_dir) / name
     if (root / lf.INFO_PATH).exists():
@@ -110,7 +111,13 @@ def ensure_demos(task: str, *, episodes: int, seed: int, env_kwargs: Mapping,
             instruction = instruction[0]
         writer.add_episode(episode_frames(ep, tuple(cameras)), task=str(instruction))
     writer.finalize()
-    os.replace(tmp, root)
+    try:
+        os.replace(tmp, root)
+    except OSError:  # another process (a parallel run, a torchrun rank) finished it first
+        if not (root / lf.INFO_PATH).exists():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+        return root, True
     logger.info("collected %d demos into %s in %.0f s", len(eps), root, time.perf_counter() - t0)
     return root, False
 
@@ -125,7 +132,8 @@ def expert_report(task: str, *, episodes: int, seed: int, env_kwargs: Mapping,
 
     spec = get_task(task)
     expert_kwargs = dict(expert_kwargs or {})
-    tag = _key(env=dict(env_kwargs), expert=expert_kwargs, splits=spec.splits)
+    tag = _key(env=dict(env_kwargs), expert=expert_kwargs, splits=spec.splits,
+               revision=spec.revision, reconfigure=True)  # evaluate_policy's default
     path = cache_root(cache_dir) / f"expert-{spec.name}-seed{seed}-n{episodes}-{tag}.json"
     if path.exists():
         return json.loads(path.read_text())

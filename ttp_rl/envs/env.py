@@ -91,9 +91,18 @@ from ttp_rl.envs.step_mdp import (
     public_tensordict,
 )
 
-__all__ = ["ManiSkillTactileEnv"]
+__all__ = ["ManiSkillTactileEnv", "episode_seeds"]
 
 logger = logging.getLogger(__name__)
+
+
+def episode_seeds(seed: int, count: int) -> list[int]:
+    """The ManiSkill seeds of the first ``count`` episodes of an env given ``set_seed(seed)``:
+    ``seed`` itself, then draws of ``numpy.random.default_rng(seed)`` (:meth:`ManiSkillTactileEnv.
+    _reset`'s rule): episode ``i`` run alone from ``set_seed(episode_seeds(seed, i + 1)[i])``
+    starts from the same state."""
+    rng = np.random.default_rng(int(seed))
+    return [int(seed)] + [int(rng.integers(2**31)) for _ in range(count - 1)]
 
 
 class ManiSkillTactileEnv(EnvBase):
@@ -360,8 +369,8 @@ class ManiSkillTactileEnv(EnvBase):
 
     # -- EnvBase -----------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
-        # every episode gets an explicit seed from the env's own generator: ManiSkill would
-        # otherwise draw an unseeded episode from torch's global RNG
+        # every episode gets an explicit seed from the env's own generator (episode_seeds):
+        # ManiSkill would otherwise draw an unseeded episode from torch's global RNG
         if self._seed is not None:
             seed, self._seed = self._seed, None
         else:

@@ -25,14 +25,15 @@ printed is one JSON object: ``task``, ``policy`` (the name, or the path as given
 interval) and per split the success rate with its 95% Wilson interval and the task's metrics
 with 95% Student-t intervals.
 
-For each split: a fresh env (``make_tactile_env``), seeded once with the split's fixed seed, a
-``Collector`` run until ``episodes`` episodes have ended, and per-episode results read from the
+For each split: a fresh env (``make_tactile_env``; its scene rebuilt at every reset, so that an
+episode depends on its seed alone, unless ``--no-reconfigure``), seeded once with the split's
+fixed seed, a ``Collector`` run until ``episodes`` episodes have ended, and per-episode results read from the
 last step of each trajectory (``("next", "info", ...)``). Summaries: success rate with a 95%
 Wilson interval, task metrics with 95% Student-t intervals; optionally written as JSON.
 
 Examples:
     >>> from ttp_rl.envs.experts.plug_in import PlugInExpert
-    >>> report = evaluate_policy(lambda: PlugInExpert(seed=0), episodes=10,
+    >>> report = evaluate_policy(lambda: PlugInExpert(seed=0), episodes=50,
     ...                          out_path="outputs/eval_expert.json")  # doctest: +SKIP
     >>> report["splits"]["id"]["success_rate"]  # doctest: +SKIP
 """
@@ -118,10 +119,11 @@ def evaluate_policy(
     policy_factory: Callable[[], Callable],
     *,
     splits: Mapping[str, str] = PLUG_IN_SPLITS,
-    episodes: int = 10,
+    episodes: int = 50,
     seed: int = 0,
     metrics: Sequence[str] = _DEFAULT_METRICS,
     env_kwargs: Mapping | None = None,
+    reconfigure: bool = True,
     out_path: str | Path | None = None,
     on_batch: Callable[[str, TensorDictBase], None] | None = None,
 ) -> dict:
@@ -135,11 +137,15 @@ def evaluate_policy(
     Keyword Args:
         splits: split name -> env id.
         episodes: episodes per split.
-        seed: the fixed seed of every split's env (episode ``i`` of a split starts from the same
-            state for every policy; with ``env_kwargs={"reconfigure_on_reset": True}`` it also
-            carries no float-level physics state from the policy's earlier episodes).
+        seed: the fixed seed of every split's env: episode ``i`` of a split starts from the same
+            state for every policy.
         metrics: info entries summarised (read at each episode's last step).
         env_kwargs: keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env`.
+        reconfigure: rebuild the scene at every reset (``reconfigure_on_reset``, unless
+            ``env_kwargs`` sets it): episode ``i``'s outcome depends on the seed alone, not on
+            float-level physics state the policy's earlier episodes left behind (without it the
+            same policy measured 6/10 or 3/10 after a float-level change; slower by the
+            rebuild, ~0.1 s an episode here).
         out_path: write the report there as JSON.
         on_batch: called as ``on_batch(split, batch)`` with every collected rollout batch
             ``[T]`` (e.g. to log it with :func:`ttp_rl.viz.log_rollout`).
@@ -151,13 +157,15 @@ def evaluate_policy(
     """
     from torchrl.collectors import Collector
 
+    from ttp_rl.envs.env import episode_seeds
     from ttp_rl.envs.transforms import make_tactile_env
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     report: dict = {"seed": seed, "episodes": episodes, "splits": {}}
+    env_kwargs = {"reconfigure_on_reset": bool(reconfigure), **dict(env_kwargs or {})}
     for split, env_id in splits.items():
-        env = make_tactile_env(env_id, **dict(env_kwargs or {}))
+        env = make_tactile_env(env_id, **env_kwargs)
         env.set_seed(seed)
         horizon = env.base_env.max_episode_steps
         collector = Collector(
@@ -182,6 +190,8 @@ def evaluate_policy(
             if not env.is_closed:
                 env.close()
         results = results[:episodes]
+        for row, ep_seed in zip(results, episode_seeds(seed, len(results)), strict=True):
+            row["seed"] = ep_seed  # one env, episodes in order: episode i's own seed
         summary = {
             "env_id": env_id,
             "success_rate": wilson_interval(sum(r["success"] for r in results), len(results)),
@@ -276,7 +286,7 @@ def _checkpoint_policy(spec, path: str, *, seed: int, autocast_dtype):
 
 def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed: int = 0,
                   split: str | None = None, env_kwargs: Mapping | None = None,
-                  out_path: str | Path | None = None,
+                  reconfigure: bool = True, out_path: str | Path | None = None,
                   autocast_dtype: torch.dtype | None = None) -> dict:
     """:func:`evaluate_policy` of ``policy`` on a registered task's splits.
 
@@ -288,7 +298,8 @@ def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed
             checkpoint (:func:`ttp_rl.envs.checkpoint_policy.load_checkpoint_policy`; its env
             keyword arguments, updated with ``env_kwargs``; ``ValueError`` naming both tasks
             when it was trained on another task or embodiment).
-        episodes, seed, env_kwargs, out_path: as :func:`evaluate_policy` (a checkpoint's flow
+        episodes, seed, env_kwargs, reconfigure, out_path: as :func:`evaluate_policy` (a
+            checkpoint's flow
             sampling is seeded with ``seed`` at each split's start, the caller's torch RNG
             state restored afterwards).
         split: ``"id"`` or ``"ood"`` (``None``: both, where the task has an OOD split).
@@ -317,7 +328,8 @@ def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed
     kwargs = {**kwargs, **dict(env_kwargs or {})}
     with torch.random.fork_rng(devices=[]):
         report = evaluate_policy(factory, splits=splits, episodes=episodes, seed=seed,
-                                 metrics=spec.metrics, env_kwargs=kwargs, out_path=None)
+                                 metrics=spec.metrics, env_kwargs=kwargs,
+                                 reconfigure=reconfigure, out_path=None)
     report = {"task": spec.name, "policy": str(policy), **extra, **report}
     if out_path is not None:
         path = Path(out_path)
@@ -348,9 +360,10 @@ def main(argv: Sequence[str] | None = None) -> dict:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--split", choices=("id", "ood"), default=None)
-    parser.add_argument("--reconfigure", action="store_true",
-                        help="rebuild the scene at every reset (episodes depend on their seed "
-                             "alone; slower)")
+    parser.add_argument("--reconfigure", action=argparse.BooleanOptionalAction, default=True,
+                        help="rebuild the scene at every reset, so that each episode depends on "
+                             "its seed alone (default; --no-reconfigure: faster, episodes carry "
+                             "float-level physics state from the earlier ones)")
     parser.add_argument("--out", default=None, help="write the full report (every episode) here")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
@@ -381,9 +394,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
         precision = resolve_precision("auto", device="cpu")  # as post-training's train.bf16=auto
         logger.info("precision %s: %s", precision.name, precision.reason)
         autocast_dtype = precision.dtype
-    env_kwargs = {"reconfigure_on_reset": True} if args.reconfigure else None
     report = evaluate_task(args.task, policy=args.policy, episodes=args.episodes, seed=args.seed,
-                           split=args.split, env_kwargs=env_kwargs, out_path=args.out,
+                           split=args.split, reconfigure=args.reconfigure, out_path=args.out,
                            autocast_dtype=autocast_dtype)
     sys.stdout.write(json.dumps(summary(report)) + "\n")  # the CLI's result: its last line
     return report

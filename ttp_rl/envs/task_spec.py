@@ -131,6 +131,8 @@ class TaskSpec:
         category: the paper's task category (``"fine-grained"``, ``"contact-rich & fragile"``,
             ``"vision defect"``).
         paper_task: the paper's task it ports.
+        revision: the task's design revision: raise it when its dynamics or defaults change
+            under the same name (cached demos and expert reports are keyed by it).
     """
 
     name: str
@@ -148,6 +150,7 @@ class TaskSpec:
     control_freq: int = 20
     category: str = ""
     paper_task: str = ""
+    revision: int = 1
 
     def __post_init__(self) -> None:
         from ttp_rl.spaces.embodiments import get_embodiment

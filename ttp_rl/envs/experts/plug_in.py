@@ -1,25 +1,29 @@
-"""A scripted TactilePlugIn-v1 expert that inserts by touch (search and correct on contact).
+"""A scripted TactilePlugIn-v1 expert that reads the grasp height from the pads' imprint.
 
-The expert sees the socket through a noisy estimate (a camera's error, ``estimate_noise`` metres
-per lateral axis, drawn once per episode). By default it is 0.25 mm, half the task's default
-clearance: some first pushes jam the pins on the socket face, while the demos' lateral moves stay
-small enough for a learned policy to reproduce. (With 1 mm and a shorter post-training, the
-post-trained policy drifted 1-6 mm sideways, moves no observation explains, and jammed in every
-episode.) It servoes the plug (privileged plug pose, as the task's state observation gives) to a
-pre-insertion pose, then pushes along the socket axis; when the gel pads feel the jam (the
-tangential load on the pads rises by ``jam_shear`` N over its value at the start of the push
-while the plug does not advance), it backs off and retries at the next offset of a Vogel spiral
-around its estimate; once the pins are in, it pushes home.
+It uses only what a policy observes: the unified state (the tcp pose in the robot root frame),
+the gel pads' native imprint ``("observation", "tactile_native", "gel_pads")`` ``[2, 16, 12]``
+and the ``is_init`` flag of :class:`~torchrl.envs.InitTracker`; no plug or socket pose. The
+plug starts on the socket's axis as the nominal grasp would hold it, 3-6 cm in front of the
+mouth, but held ``s`` higher in the hand (so ``s`` below the axis); the base's top edge crosses
+the pads, and where it crosses tells ``s``:
 
-It is a TensorDict module for ``ManiSkillTactileEnv`` wrapped by ``UnifiedActionTransform``
-(``control_mode="pd_ee_pose"``): it reads the unified state, the pads' forces and the plug /
-goal poses from ``("info", ...)``, and the ``is_init`` flag of :class:`~torchrl.envs.InitTracker`,
-and writes the unified action ``[*B, 200]``.
+1. hold ``settle`` steps with the gripper closed (the pads' first readings come after a step);
+2. estimate ``s`` from the imprint: each pad's rows (row 0 at the finger base) are summed over
+   their columns and divided by the fully covered rows' median (the last ``full_rows``), so the
+   covered row count ``c`` is continuous (the edge row counts its covered fraction), averaged
+   over the two pads; ``s_hat = h0 + h1 c + h2 c^2`` (``height_fit``, least squares on 60
+   validation episodes, seeds 100-159: residual std 0.12 mm, max 0.24 mm, against the slots'
+   0.5 mm clearance);
+3. raise the tcp by ``s_hat`` and push along the tcp's x axis (the plug's axis: the start is on
+   the socket's axis), ``push_speed`` per step, at most ``lead`` ahead of where the tcp has got.
+
+With its touch zeroed (:class:`~ttp_rl.envs.evaluate.TouchZeroed`) it reads no imprint, takes
+``s_hat = 0`` and pushes the plug ``s`` off the axis: it inserts only where the pins still catch
+the slots (small ``|s|``; 19 of 100 test episodes per split, against 100 of 100 with touch). Writes the unified action ``[*B, 200]`` (``pd_ee_pose`` through
+``UnifiedActionTransform``, eef rotation relative to the reference by default).
 """
 
 from __future__ import annotations
-
-import math
 
 import torch
 from tensordict import TensorDictBase
@@ -27,173 +31,123 @@ from tensordict.nn import TensorDictModuleBase
 
 from ttp_rl import keys
 
-__all__ = ["PlugInExpert"]
+__all__ = ["PlugInExpert", "imprint_coverage"]
 
-_APPROACH, _INSERT, _BACKOFF, _HOME = 0, 1, 2, 3
-_GOLDEN = math.pi * (3 - math.sqrt(5))
+GEL_PADS = keys.tactile_native_key("gel_pads")
 
 
-def _rc():
-    from ttp_rl.envs.transforms import _rc as rc
+def imprint_coverage(field: torch.Tensor, *, full_rows: int = 4) -> tuple[torch.Tensor,
+                                                                          torch.Tensor]:
+    """``(coverage [b], touched [b])`` of gel-pad imprints ``field [b, P, H, W]``.
 
-    return rc()
+    Per pad the row sums ``[b, P, H]`` over the median of its last ``full_rows`` rows (those the
+    plug always covers), clamped to [0, 1] and summed: the covered rows, continuous; the mean over
+    the pads. ``touched``: every pad's full rows are loaded (else the coverage is meaningless)."""
+    rows = field.sum(-1)  # [b, P, H]
+    full = rows[..., -full_rows:].median(-1).values  # [b, P]
+    touched = (full > 1e-7).all(-1)  # [b]
+    frac = (rows / full.clamp_min(1e-12).unsqueeze(-1)).clamp(0.0, 1.0)  # [b, P, H]
+    return frac.sum(-1).mean(-1), touched
 
 
 class PlugInExpert(TensorDictModuleBase):
-    """Scripted touch-driven insertion policy for TactilePlugIn-v1.
+    """Scripted TactilePlugIn-v1 policy: feel the grasp height, correct it, push.
 
     Keyword Args:
-        estimate_noise: std (m) of the socket estimate's lateral / vertical error.
-        pre_insert: plug origin's distance before the goal at the approach pose (m).
-        push_speed: insertion advance per step (m).
-        jam_shear: rise of the pads' tangential load (N) that means "jammed".
-        search_step: spacing of the spiral search (m).
-        retreat: plug origin's position in the goal frame while moving between retries (m; the
-            16 mm pins' tips are then 1.5 mm before the socket face).
+        height_fit: ``(h0, h1, h2)``: the grasp height deviation (m) as a quadratic of the
+            imprint's covered rows.
+        settle: steps held before reading the imprint.
+        push_speed: advance along the plug's axis per step (m).
+        lead: how far the push target may run ahead of the tcp (m).
         max_step: largest tcp translation per step (m).
-        seed: seed of the estimate noise.
+        seed: unused (the expert is deterministic; kept for the task layer's signature).
         embodiment: the embodiment whose unified state / action it uses.
-        eef_reference: the unified eef rotation is relative to the gripper-down reference
-            (``make_tactile_env(eef_reference=True)``, the default; see
-            :func:`ttp_rl.envs.transforms.eef_rotation_to_reference`).
+        eef_reference: the unified eef rotation is relative to the gripper-down reference.
     """
 
-    def __init__(
-        self,
-        *,
-        estimate_noise: float = 0.25e-3,
-        pre_insert: float = 0.02,
-        push_speed: float = 3.0e-3,
-        jam_shear: float = 2.0,
-        search_step: float = 5.0e-4,
-        retreat: float = -0.0175,
-        max_step: float = 0.01,
-        seed: int = 0,
-        embodiment: str = "franka_gripper",
-        eef_reference: bool = True,
-    ) -> None:
+    def __init__(self, *, height_fit: tuple[float, float, float] = (1.0505e-2, -1.7578e-3,
+                                                                    3.858e-5),
+                 settle: int = 3, push_speed: float = 2.5e-3, lead: float = 5e-3,
+                 max_step: float = 0.01, seed: int = 0, embodiment: str = "franka_gripper",
+                 eef_reference: bool = True) -> None:
         super().__init__()
         from ttp_rl.spaces.embodiments import get_embodiment
 
         self.embodiment = get_embodiment(embodiment)
-        self.estimate_noise, self.pre_insert = float(estimate_noise), float(pre_insert)
-        self.push_speed, self.jam_shear = float(push_speed), float(jam_shear)
-        self.search_step, self.max_step = float(search_step), float(max_step)
-        self.retreat = float(retreat)
+        self.height_fit = tuple(float(h) for h in height_fit)
+        self.settle, self.push_speed = int(settle), float(push_speed)
+        self.lead, self.max_step = float(lead), float(max_step)
         self.eef_reference = bool(eef_reference)
-        self.generator = torch.Generator().manual_seed(int(seed))
-        self.in_keys = [
-            keys.STATE_KEY,
-            (keys.ENV_INFO_KEY, "plug_pose"),
-            (keys.ENV_INFO_KEY, "goal_pose"),
-            (keys.ENV_INFO_KEY, "pad_force"),
-            "is_init",
-        ]
+        self._pos = self.embodiment.field_slice("right_eef_position")
+        self._rot = self.embodiment.field_slice("right_eef_rotation")
+        self._grip = self.embodiment.field_slice("gripper")
+        self.in_keys = [keys.STATE_KEY, GEL_PADS, "is_init"]
         self.out_keys = [keys.ACTION_KEY]
-        self._state: dict[str, torch.Tensor] | None = None
+        self._st: dict[str, torch.Tensor] | None = None
 
-    def _reset_where(self, init: torch.Tensor, b: int) -> None:
-        if self._state is None or self._state["phase"].shape[0] != b:
-            self._state = {
-                "phase": torch.zeros(b, dtype=torch.long),
-                "s": torch.zeros(b),
-                "offset": torch.zeros(b, 2),
-                "tries": torch.zeros(b, dtype=torch.long),
-                "shear0": torch.zeros(b),
-                "wait": torch.zeros(b, dtype=torch.long),
-            }
-            init = torch.ones(b, dtype=torch.bool)
-        st = self._state
-        n = int(init.sum())
-        if n:
-            st["phase"][init] = _APPROACH
-            st["s"][init] = -self.pre_insert
-            st["offset"][init] = torch.randn(n, 2, generator=self.generator) * self.estimate_noise
-            st["tries"][init] = 0
-            st["wait"][init] = 0
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        rc = _rc()
-        batch = tensordict.batch_size
-        td = tensordict.reshape(-1) if len(batch) else tensordict.unsqueeze(0)
-        b = td.shape[0]
-        state = td.get(keys.STATE_KEY)  # [b, 200]
-        native = self.embodiment.from_unified(state, strict=False, validate=False)  # [b, 14]
+    def _native(self, state: torch.Tensor) -> torch.Tensor:
+        native = self.embodiment.from_unified(state, strict=False, validate=False)  # [b, D]
         if self.eef_reference:
             from ttp_rl.envs.transforms import eef_rotation_from_reference
 
             native = native.clone()
-            native[:, 10:13] = eef_rotation_from_reference(native[:, 10:13])
-        plug = td.get((keys.ENV_INFO_KEY, "plug_pose"))  # [b, 7]
-        goal = td.get((keys.ENV_INFO_KEY, "goal_pose"))  # [b, 7]
-        shear = td.get((keys.ENV_INFO_KEY, "pad_force"))[..., 1:].norm(dim=-1).sum(-1)  # [b]
+            native[:, self._rot] = eef_rotation_from_reference(native[:, self._rot])
+        return native
+
+    def _start(self, init: torch.Tensor, native: torch.Tensor) -> None:
+        from ttp_rl.envs.transforms import _rc
+
+        b = native.shape[0]
+        if self._st is None or self._st["k"].shape[0] != b:
+            self._st = {"k": torch.zeros(b, dtype=torch.long), "anchor": torch.zeros(b, 3),
+                        "rot": torch.zeros(b, 3), "dir": torch.zeros(b, 3),
+                        "s_hat": torch.zeros(b), "d": torch.zeros(b)}
+            init = torch.ones(b, dtype=torch.bool)
+        st = self._st
+        if init.any():
+            rot = native[:, self._rot]  # [b, 3] root-frame axis-angle
+            axis = _rc().axis_angle_to_matrix(rot)[..., :, 0]  # [b, 3]: the tcp's x axis
+            for name, value in (("anchor", native[:, self._pos]), ("rot", rot), ("dir", axis)):
+                st[name] = torch.where(init[:, None], value, st[name])
+            for name in ("k", "s_hat", "d"):
+                st[name] = torch.where(init, torch.zeros_like(st[name]), st[name])
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch = tensordict.batch_size
+        td = tensordict.reshape(-1) if len(batch) else tensordict.unsqueeze(0)
+        b = td.shape[0]
+        native = self._native(td.get(keys.STATE_KEY))  # [b, D]
         init = td.get("is_init", torch.zeros(b, 1, dtype=torch.bool)).reshape(b)
-        self._reset_where(init, b)
-        st = self._state
-
-        # plug pose in the (estimated) goal frame
-        g_q = goal[:, 3:]
-        g_inv = rc.quaternion_invert(g_q)
-        rel_p = rc.quaternion_apply(g_inv, plug[:, :3] - goal[:, :3])  # [b, 3]
-        depth = rel_p[:, 0]  # 0 when fully inserted
-        lateral = rel_p[:, 1:] - st["offset"]  # where the expert believes it is (estimate)
-
-        # phase machine
-        phase, s = st["phase"], st["s"]
-        aligned = (lateral - self._search(st["tries"])).norm(dim=-1) < 5e-4
-        close = (depth - s).abs() < 1.0e-3
-        go = (phase == _APPROACH) & aligned & close
-        st["shear0"] = torch.where(go, shear, st["shear0"])
-        phase = torch.where(go, torch.full_like(phase, _INSERT), phase)
-        pushing = phase == _INSERT
-        jammed = pushing & (shear - st["shear0"] > self.jam_shear) & (s - depth > 2.5e-3)
-        inside = depth > -self.pre_insert + 0.012  # pins past the face (pins are 16 mm long)
-        home = pushing & inside & (s - depth < 2.5e-3) & (depth > -0.01)
-        phase = torch.where(jammed, torch.full_like(phase, _BACKOFF), phase)
-        phase = torch.where(home, torch.full_like(phase, _HOME), phase)
-        st["tries"] = st["tries"] + jammed.long()
-        back = phase == _BACKOFF
-        st["wait"] = torch.where(back, st["wait"] + 1, torch.zeros_like(st["wait"]))
-        done_back = back & ((depth - self.retreat).abs() < 1e-3)
-        phase = torch.where(done_back, torch.full_like(phase, _APPROACH), phase)
-        s = torch.where(phase == _INSERT, torch.minimum(s + self.push_speed, depth + 4e-3), s)
-        s = torch.where(phase == _BACKOFF, torch.full_like(s, self.retreat), s)
-        first = (phase == _APPROACH) & (st["tries"] == 0)
-        s = torch.where(first, torch.full_like(s, -self.pre_insert), s)
-        s = torch.where((phase == _APPROACH) & ~first, torch.full_like(s, self.retreat), s)
-        s = torch.where(phase == _HOME, torch.full_like(s, 0.002), s)
-        st["phase"], st["s"] = phase, s
-
-        # desired plug pose in the goal frame -> tcp target (root frame)
-        target_rel = torch.zeros(b, 3)
-        target_rel[:, 0] = s
-        target_rel[:, 1:] = st["offset"] + self._search(st["tries"])
-        target_p = goal[:, :3] + rc.quaternion_apply(g_q, target_rel)  # [b, 3]
-        tcp_p = native[:, 7:10]
-        tcp_q = rc.axis_angle_to_quaternion(native[:, 10:13])
-        # plug -> tcp offset as currently held; keep it, align the plug's orientation to the goal
-        tcp_in_plug_q = rc.quaternion_multiply(rc.quaternion_invert(plug[:, 3:]), tcp_q)
-        tcp_in_plug_p = rc.quaternion_apply(rc.quaternion_invert(plug[:, 3:]), tcp_p - plug[:, :3])
-        want_q = rc.quaternion_multiply(g_q, tcp_in_plug_q)
-        want_p = target_p + rc.quaternion_apply(g_q, tcp_in_plug_p)
-        delta = want_p - tcp_p
-        norm = delta.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-        delta = delta * torch.clamp(self.max_step / norm, max=1.0)
+        self._start(init, native)
+        st = self._st
+        k = st["k"]
+        read = k == self.settle  # the imprint of the settled grasp
+        if read.any():
+            field = td.get(GEL_PADS)  # [b, 2, 16, 12]
+            coverage, touched = imprint_coverage(field.reshape(b, *field.shape[-3:]))  # [b]
+            h0, h1, h2 = self.height_fit
+            s_hat = torch.where(touched, h0 + coverage * (h1 + h2 * coverage), torch.zeros(b))
+            st["s_hat"] = torch.where(read, s_hat, st["s_hat"])
+        start = st["anchor"].clone()
+        start[:, 2] += st["s_hat"]  # the grasp height corrected: the plug on the socket's axis
+        tcp = native[:, self._pos]  # [b, 3]
+        pushing = k > self.settle
+        progress = ((tcp - start) * st["dir"]).sum(-1)  # [b] how far the tcp has got
+        d = torch.minimum(st["d"] + self.push_speed, progress.clamp_min(0.0) + self.lead)
+        st["d"] = torch.where(pushing, d, st["d"])
+        target = start + st["dir"] * st["d"].unsqueeze(-1)  # [b, 3]
+        target = torch.where((k >= self.settle)[:, None], target, st["anchor"])
+        delta = target - tcp
+        scale = (self.max_step / delta.norm(dim=-1, keepdim=True).clamp_min(1e-9)).clamp(max=1.0)
         out = native.clone()
-        out[:, 7:10] = tcp_p + delta
-        out[:, 10:13] = rc.quaternion_to_axis_angle(want_q)
+        out[:, self._pos] = tcp + delta * scale
+        out[:, self._rot] = st["rot"]
         if self.eef_reference:
             from ttp_rl.envs.transforms import eef_rotation_to_reference
 
-            out[:, 10:13] = eef_rotation_to_reference(out[:, 10:13])
-        out[:, 13] = 0.0  # gripper closed on the plug
+            out[:, self._rot] = eef_rotation_to_reference(out[:, self._rot])
+        out[:, self._grip] = 0.0  # closed on the plug
+        st["k"] = k + 1
         action = self.embodiment.to_unified(out, validate=False)  # [b, 200]
         tensordict.set(keys.ACTION_KEY, action.reshape(*batch, keys.ACTION_DIM))
         return tensordict
-
-    def _search(self, tries: torch.Tensor) -> torch.Tensor:
-        """Vogel-spiral offset ``[b, 2]`` (m) of the ``tries``-th retry (0 for the first try)."""
-        k = tries.float()
-        r = self.search_step * k.sqrt()
-        a = k * _GOLDEN
-        return torch.stack([r * a.cos(), r * a.sin()], dim=-1)

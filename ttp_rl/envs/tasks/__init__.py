@@ -20,7 +20,7 @@ __all__ = ["TASKS", "TASK_MODULES", "get_task", "register_task", "register_tasks
 #: task name -> (module, its in-distribution env id).
 TASKS: dict[str, tuple[str, str]] = {
     "PlugIn": ("ttp_rl.envs.tasks.plug_in", "TactilePlugIn-v1"),
-    "PlugInGrasp": ("ttp_rl.envs.tasks.plug_in_grasp", "TactilePlugInGrasp-v1"),
+    "PlugInAxial": ("ttp_rl.envs.tasks.plug_in_axial", "TactilePlugInAxial-v1"),
     "SoftHard": ("ttp_rl.envs.tasks.soft_hard", "SoftHard-v1"),
 }
 
@@ -28,8 +28,8 @@ TASKS: dict[str, tuple[str, str]] = {
 TASK_MODULES: dict[str, str] = {
     "TactilePlugIn-v1": "ttp_rl.envs.tasks.plug_in",
     "TactilePlugInOOD-v1": "ttp_rl.envs.tasks.plug_in",
-    "TactilePlugInGrasp-v1": "ttp_rl.envs.tasks.plug_in_grasp",
-    "TactilePlugInGraspOOD-v1": "ttp_rl.envs.tasks.plug_in_grasp",
+    "TactilePlugInAxial-v1": "ttp_rl.envs.tasks.plug_in_axial",
+    "TactilePlugInAxialOOD-v1": "ttp_rl.envs.tasks.plug_in_axial",
     "SoftHard-v1": "ttp_rl.envs.tasks.soft_hard",
     "SoftHardOOD-v1": "ttp_rl.envs.tasks.soft_hard",
 }

@@ -46,6 +46,7 @@ PLUG_IN = TaskSpec(
     control_mode="pd_ee_pose",
     expert="ttp_rl.envs.experts.plug_in:PlugInExpert",
     category="vision defect",
+    revision=2,  # 2: the random grasp height (1: the plug gripped at its centre, PlugInAxial)
     paper_task="PlugIn (Gripper)",
 )
 #: hand -> plug: the tcp grips the plug base's centre from above (plug frame).
@@ -82,14 +83,27 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
     - the socket's position on the XY plane (x in [0.01, 0.1] m, y in [-0.1, 0.1] m) and its yaw
       (pi +- pi/8), by PlugCharger-v1's own randomisation;
     - the plug's start distance in front of the socket mouth (``start_offset_x``: 3-6 cm), so
-      the policy must push until it feels the pins enter and the plug seat. By default the plug
-      starts on the socket's axis (``start_offset_yz = start_yaw = 0``), as after a coarse
-      visual approach: a lateral offset of the start is seen by neither the state (the socket's
-      world pose is random) nor, to the millimetre, a 64 px base camera, so a policy that learns
-      from demos cannot remove it (measured: 0/10 post-trained successes with the former
-      defaults, +-1 cm and +-0.1 rad). ``start_offset_yz=0.01, start_yaw=0.1`` is that harder
-      variant;
+      the policy must push until it feels the pins enter and the plug seat; the arm starts on
+      the socket's axis in y and yaw, as after a coarse visual approach;
+    - **the grasp height, which only touch reveals.** The gripper holds the plug base
+      ``grasp_height`` = 13 mm above its centre, so the base's top edge crosses the gel pads
+      (rows 3-8 of 16 over the draw), plus a deviation ``s`` (``grasp_offset_z`` = +-4 mm,
+      uniform per episode), 8x the slots' 0.5 mm clearance. The arm sits where the nominal grasp
+      would be aligned, so the plug starts ``s`` off the socket's axis; neither the state (the
+      tcp pose) nor a 64 px camera (4 mm is sub-pixel) shows ``s``. The pads' imprint does: the
+      edge moves one 1.16 mm taxel row per ~1.2 mm of ``s``. The pads and the plug grip at
+      friction 1 (``grip_friction``; gel rubber; with the scene's 0.3 the push slid a plug held
+      above the axis down into the slots: 4 of 10 touch-blind insertions, 2 of 10 at
+      friction 1). Measured over 100 test episodes per split (seed 0): the observation-only
+      expert (:class:`~ttp_rl.envs.experts.plug_in.PlugInExpert`) inserts in 100, with its
+      touch zeroed in 19;
     - the robot's joint noise comes with the grasp: the arm is solved by IK for the start pose.
+
+    The former design, the plug gripped at its centre with the pads covering the base's whole
+    side (so the imprint does not move with the grasp) and no grasp deviation, is the named
+    variant TactilePlugInAxial-v1 (:mod:`ttp_rl.envs.tasks.plug_in_axial`). ``start_offset_yz
+    =0.01, start_yaw=0.1`` (+-1 cm, +-0.1 rad) adds a lateral start error that neither the state
+    nor the camera resolves either (measured on the former design: 0/10 post-trained successes).
 
     **Success Conditions:**
     - as PlugCharger-v1: the plug within 5 mm and 0.2 rad of its inserted pose.
@@ -109,7 +123,7 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
         grasp_height: the tcp's nominal height above the plug base's centre (m; 0: the pads
             cover the base's whole 24 mm side, so their imprint does not show the grasp height).
         grasp_offset_z: half-range of the grasp height's deviation ``s`` from nominal, drawn per
-            episode (m; default 0). The tcp starts where the nominal grasp on the socket axis
+            episode (m). The tcp starts where the nominal grasp on the socket axis
             puts it, so the plug starts ``s`` below the axis; ``grasp_shift`` keeps ``s``
             (privileged, for tests).
         grip_friction: friction coefficient of the finger pads and the plug (``None``: the
@@ -140,9 +154,9 @@ class TactilePlugInEnv(TactileTask, PlugChargerEnv):
         start_offset_x: tuple[float, float] = (0.03, 0.06),
         start_offset_yz: float = 0.0,
         start_yaw: float = 0.0,
-        grasp_height: float = 0.0,
-        grasp_offset_z: float = 0.0,
-        grip_friction: float | None = None,
+        grasp_height: float = 0.013,
+        grasp_offset_z: float = 0.004,
+        grip_friction: float | None = 1.0,
         **kwargs,
     ) -> None:
         if not clearance > 0:
