@@ -27,8 +27,9 @@ with 95% Student-t intervals.
 
 For each split: a fresh env (``make_tactile_env``; its scene rebuilt at every reset, so that an
 episode depends on its seed alone, unless ``--no-reconfigure``), seeded once with the split's
-fixed seed, a ``Collector`` run until ``episodes`` episodes have ended, and per-episode results read from the
-last step of each trajectory (``("next", "info", ...)``). Summaries: success rate with a 95%
+fixed seed, a ``Collector`` run until ``episodes`` episodes have ended, and per-episode results
+(with each episode's seed) read from the last step of each trajectory (``("next", "info",
+...)``). Summaries: success rate with a 95%
 Wilson interval, task metrics with 95% Student-t intervals; optionally written as JSON.
 
 Examples:
@@ -144,8 +145,8 @@ def evaluate_policy(
         reconfigure: rebuild the scene at every reset (``reconfigure_on_reset``, unless
             ``env_kwargs`` sets it): episode ``i``'s outcome depends on the seed alone, not on
             float-level physics state the policy's earlier episodes left behind (without it the
-            same policy measured 6/10 or 3/10 after a float-level change; slower by the
-            rebuild, ~0.1 s an episode here).
+            same policy measured 6/10 or 3/10 after a float-level change; slower by one scene
+            rebuild an episode).
         out_path: write the report there as JSON.
         on_batch: called as ``on_batch(split, batch)`` with every collected rollout batch
             ``[T]`` (e.g. to log it with :func:`ttp_rl.viz.log_rollout`).
@@ -299,9 +300,8 @@ def evaluate_task(task: str, *, policy: str = "expert", episodes: int = 50, seed
             keyword arguments, updated with ``env_kwargs``; ``ValueError`` naming both tasks
             when it was trained on another task or embodiment).
         episodes, seed, env_kwargs, reconfigure, out_path: as :func:`evaluate_policy` (a
-            checkpoint's flow
-            sampling is seeded with ``seed`` at each split's start, the caller's torch RNG
-            state restored afterwards).
+            checkpoint's flow sampling is seeded with ``seed`` at each split's start, the
+            caller's torch RNG state restored afterwards).
         split: ``"id"`` or ``"ood"`` (``None``: both, where the task has an OOD split).
         autocast_dtype: a checkpoint policy's CPU autocast dtype (``None``: fp32).
 
