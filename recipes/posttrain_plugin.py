@@ -10,9 +10,9 @@ PlugIn's named entry point of the generic recipe (:mod:`posttrain`; ``python
 recipes/posttrain.py task=PlugIn`` runs the same): its config is ``posttrain.yaml`` with
 ``task=PlugIn`` (``config/task/PlugIn.yaml``: the task's and the expert's defaults, 24 demos,
 300 steps, 50 evaluation episodes per split; ``task=PlugInAxial`` is the former design) and its
-run directory under ``outputs/posttrain_plugin/``. ``<run_dir>/metrics.json`` holds ``id_success``, ``ood_success``,
-``expert_id_success``, ``expert_ood_success``, ``episodes_per_split``, ``wall_s`` and the
-details.
+run directory under ``outputs/posttrain_plugin/``. ``<run_dir>/metrics.json`` holds
+``id_success``, ``ood_success``, ``expert_id_success``, ``expert_ood_success``,
+``episodes_per_split``, ``wall_s`` and the details.
 """
 
 from __future__ import annotations

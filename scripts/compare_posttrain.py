@@ -90,8 +90,8 @@ def summarize(out: Path, variants: list[str], seeds: list[int]) -> dict:
         table[v] = {}
         for split in splits:
             per_seed = {s: reports[v, s]["splits"][split]["success_rate"] for s in seeds}
-            wins = sum(round(r["mean"] * r["n"]) for r in per_seed.values())
-            total = sum(r["n"] for r in per_seed.values())
+            episodes = [r for s in seeds for r in reports[v, s]["splits"][split]["per_episode"]]
+            wins, total = sum(bool(r["success"]) for r in episodes), len(episodes)
             table[v][split] = {"per_seed": {str(s): r for s, r in per_seed.items()},
                                "over_seeds": _spread([r["mean"] for r in per_seed.values()]),
                                "pooled": wilson_interval(wins, total)}

@@ -132,15 +132,16 @@ def expert_report(task: str, *, episodes: int, seed: int, env_kwargs: Mapping,
 
     spec = get_task(task)
     expert_kwargs = dict(expert_kwargs or {})
+    reconfigure = True  # every episode depends on its seed alone (evaluate_policy's default)
     tag = _key(env=dict(env_kwargs), expert=expert_kwargs, splits=spec.splits,
-               revision=spec.revision, reconfigure=True)  # evaluate_policy's default
+               revision=spec.revision, reconfigure=reconfigure)
     path = cache_root(cache_dir) / f"expert-{spec.name}-seed{seed}-n{episodes}-{tag}.json"
     if path.exists():
         return json.loads(path.read_text())
     report = evaluate_policy(
         lambda: spec.make_expert(seed=seed, embodiment=spec.embodiment, **expert_kwargs),
         splits=spec.splits, episodes=episodes, seed=seed, metrics=spec.metrics,
-        env_kwargs=env_kwargs)
+        env_kwargs=env_kwargs, reconfigure=reconfigure)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp-{os.getpid()}")
     tmp.write_text(json.dumps(report, indent=2))

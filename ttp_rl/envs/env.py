@@ -77,7 +77,9 @@ from ttp_rl.envs.env_state import (
     Episode,
     all_finite,
     any_true,
+    episode_seeds,
     fault_flags,
+    next_episode_seed,
     output_specs,
     split_info,
     unbatched_info,
@@ -94,15 +96,6 @@ from ttp_rl.envs.step_mdp import (
 __all__ = ["ManiSkillTactileEnv", "episode_seeds"]
 
 logger = logging.getLogger(__name__)
-
-
-def episode_seeds(seed: int, count: int) -> list[int]:
-    """The ManiSkill seeds of the first ``count`` episodes of an env given ``set_seed(seed)``:
-    ``seed`` itself, then draws of ``numpy.random.default_rng(seed)`` (:meth:`ManiSkillTactileEnv.
-    _reset`'s rule): episode ``i`` run alone from ``set_seed(episode_seeds(seed, i + 1)[i])``
-    starts from the same state."""
-    rng = np.random.default_rng(int(seed))
-    return [int(seed)] + [int(rng.integers(2**31)) for _ in range(count - 1)]
 
 
 class ManiSkillTactileEnv(EnvBase):
@@ -374,7 +367,7 @@ class ManiSkillTactileEnv(EnvBase):
         if self._seed is not None:
             seed, self._seed = self._seed, None
         else:
-            seed = int(self._rng.integers(2**31))
+            seed = next_episode_seed(self._rng)
         ep = self._ep
         # after a physics blow-up, rebuild the scene rather than trust PhysX's state
         options = {"reconfigure": True} if ep.unstable or self.reconfigure_on_reset else None

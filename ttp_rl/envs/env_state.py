@@ -24,7 +24,9 @@ __all__ = [
     "Episode",
     "all_finite",
     "any_true",
+    "episode_seeds",
     "fault_flags",
+    "next_episode_seed",
     "output_specs",
     "split_info",
     "unbatched_info",
@@ -34,6 +36,20 @@ __all__ = [
 INFO_SKIP = ("elapsed_steps", "reconfigure")
 EMPTY = torch.Size([])
 OBS = keys.OBSERVATION_KEY
+
+
+def next_episode_seed(rng: np.random.Generator) -> int:
+    """The ManiSkill seed of an env's next episode after the first, drawn from its generator."""
+    return int(rng.integers(2**31))
+
+
+def episode_seeds(seed: int, count: int) -> list[int]:
+    """The ManiSkill seeds of the first ``count`` episodes of an env given ``set_seed(seed)``:
+    ``seed`` itself, then :func:`next_episode_seed` draws of ``numpy.random.default_rng(seed)``
+    (the env's rule): episode ``i`` run alone from ``set_seed(episode_seeds(seed, i + 1)[i])``
+    starts from the same state."""
+    rng = np.random.default_rng(int(seed))
+    return [int(seed)] + [next_episode_seed(rng) for _ in range(count - 1)]
 
 
 def _leaf(key) -> str:

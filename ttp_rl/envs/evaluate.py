@@ -158,7 +158,7 @@ def evaluate_policy(
     """
     from torchrl.collectors import Collector
 
-    from ttp_rl.envs.env import episode_seeds
+    from ttp_rl.envs.env_state import episode_seeds
     from ttp_rl.envs.transforms import make_tactile_env
 
     if episodes < 1:

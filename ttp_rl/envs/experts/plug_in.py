@@ -19,8 +19,10 @@ the pads, and where it crosses tells ``s``:
 
 With its touch zeroed (:class:`~ttp_rl.envs.evaluate.TouchZeroed`) it reads no imprint, takes
 ``s_hat = 0`` and pushes the plug ``s`` off the axis: it inserts only where the pins still catch
-the slots (small ``|s|``; 19 of 100 test episodes per split, against 100 of 100 with touch). Writes the unified action ``[*B, 200]`` (``pd_ee_pose`` through
-``UnifiedActionTransform``, eef rotation relative to the reference by default).
+the slots (small ``|s|``; 19 of 100 test episodes per split, against 100 of 100 with touch).
+
+Writes the unified action ``[*B, 200]`` (``pd_ee_pose`` through ``UnifiedActionTransform``, eef
+rotation relative to the reference by default).
 """
 
 from __future__ import annotations
