@@ -52,14 +52,15 @@ import torch
 from _flops import attention_flops  # benchmarks/_flops.py (the script's folder is on sys.path)
 from torch.utils.flop_counter import FlopCounterMode
 
-from ttp_rl.modules import TTPConfig, make_fake_batch, make_ttp_policy
-from ttp_rl.modules.model import Observation
+from ttp_rl.keys import TACTILE_AVAILABLE_KEY
+from ttp_rl.modules import FlowSampler, TTPConfig, make_fake_batch, make_ttp_policy
 from ttp_rl.train.precision import cpu_info, resolve_precision
 
 
-def _observation(policy, td) -> Observation:
-    specs = policy.sampler_module.module.specs
-    return Observation(*(td.get(s.key) for s in specs))
+def _observation(policy, td, dtype) -> dict:
+    """The observation values the sampler reads (``{key: [1, ...]}``), floats in ``dtype``."""
+    values, _ = policy.edge.read(td)
+    return {k: v.to(dtype) if v.is_floating_point() else v for k, v in values.items()}
 
 
 
@@ -76,7 +77,7 @@ def _time(fn) -> float:
     return (time.perf_counter() - start) * 1e3
 
 
-def _measure(sampler, model, obs, cfg, dtype, repeats: int) -> dict:
+def _measure(sampler, policy, obs, cfg, dtype, repeats: int) -> dict:
     """Timings (median ms) of cached / uncached sampling and one forward, interleaved."""
     noise = torch.randn(1, cfg.chunk, 200, dtype=dtype)
     noise_t = torch.randn(1, cfg.chunk, 2, 351, dtype=dtype)
@@ -88,8 +89,9 @@ def _measure(sampler, model, obs, cfg, dtype, repeats: int) -> dict:
     def uncached():
         return sampler.sample(obs, use_cache=False)
 
-    def one_forward():
-        return model(obs, noise, tau, noise_t, tau)
+    def one_forward():  # the query and one velocity, as in training
+        return policy.experts.velocity(policy.encode(obs), x_act=noise, tau_act=tau, x_tac=noise_t,
+                                       tau_tac=tau, tactile_available=obs[TACTILE_AVAILABLE_KEY])
 
     with torch.inference_mode():
         torch.manual_seed(1)
@@ -131,19 +133,19 @@ def main() -> None:
         args.dtype = "bfloat16" if resolve_precision("auto").dtype is not None else "float32"
     dtype = getattr(torch, args.dtype)
     policy = make_ttp_policy(cfg, tokenize=False).eval()
-    policy.model.to(dtype)
+    policy.to(dtype)
     td = make_fake_batch(cfg, 1, targets=False, generator=torch.Generator().manual_seed(0))
-    obs = _observation(policy, td)
-    obs = obs._replace(state=obs.state.to(dtype), tactile_history=obs.tactile_history.to(dtype))
-    sampler, model = policy.sampler, policy.model
+    obs = _observation(policy, td, dtype)
+    sampler = policy.sampler
     with torch.inference_mode():
         flops_c = _flops(lambda: sampler.sample(obs, use_cache=True))
         flops_u = _flops(lambda: sampler.sample(obs, use_cache=False))
     ratio = flops_u / flops_c
-    modes = {"eager": _measure(sampler, model, obs, cfg, dtype, repeats)}
+    modes = {"eager": _measure(sampler, policy, obs, cfg, dtype, repeats)}
     if args.compile:
-        compiled = make_ttp_policy(cfg, tokenize=False, model=model, compiled=True).sampler
-        modes["compiled"] = _measure(compiled, model, obs, cfg, dtype, repeats)
+        compiled = FlowSampler(policy=policy, num_steps=sampler.num_steps, chunk=cfg.chunk,
+                               action_dim=200, num_hands=2, num_taxels=351, compiled=True)
+        modes["compiled"] = _measure(compiled, policy, obs, cfg, dtype, repeats)
     for name, m in modes.items():
         m["efficiency"] = round(m["speedup"] / ratio, 3)
         m["efficiency_paired"] = round(m["speedup_paired"] / ratio, 3)

@@ -72,7 +72,7 @@ class _Setup:
         self.data = make_fake_batch(cfg, batch, generator=torch.Generator().manual_seed(0))
         self.bf16 = dtype_name == "bfloat16"
         if compile_:
-            policy.model.forward = torch.compile(policy.model.forward)
+            policy.velocity_values = torch.compile(policy.velocity_values)
         m, k, n = batch * cfg.num_query_tokens, cfg.width, 2 * cfg.mlp_size
         mm_dtype = torch.bfloat16 if self.bf16 else torch.float32
         self.mm = (torch.randn(m, k, dtype=mm_dtype), torch.randn(k, n, dtype=mm_dtype))

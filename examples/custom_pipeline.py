@@ -4,8 +4,9 @@
 
 What each line builds:
 
-1. a TTP policy (:func:`ttp_rl.modules.make_ttp_policy`); ``key_map`` writes its sampled chunk
-   ``[*B, K, 200]`` straight at ``("vla_action", "chunk")``, the key TorchRL's
+1. a TTP policy (:func:`ttp_rl.modules.make_ttp_policy`), a composition of keyed components
+   (logged: ``policy.describe()``; the README shows how to replace one); ``key_map`` writes its
+   sampled chunk ``[*B, K, 200]`` straight at ``("vla_action", "chunk")``, the key TorchRL's
    :class:`~torchrl.modules.MultiStepActorWrapper` executes;
 2. the env: :class:`ttp_rl.envs.ManiSkillTactileEnv` with the project's transforms
    (:func:`ttp_rl.envs.make_tactile_env`: ``InitTracker``, the unified 200-dim action map with the
@@ -49,6 +50,7 @@ def build(*, env_id: str = "TactilePlugIn-v1", config=None, replan_interval: int
         seed=seed,
         env_kwargs={"sensor_configs": {"width": config.image_size, "height": config.image_size}},
     )
+    log.info("the policy's components:\n%s", policy.describe())
     actor = chunked_policy(policy, n_steps=config.chunk, replan_interval=replan_interval)
     return policy, env, actor
 

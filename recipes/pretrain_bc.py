@@ -194,7 +194,7 @@ def run(cfg: DictConfig) -> dict:
 
     policy = make_ttp_policy(config).to(info.device)
     if cfg.train.compile:  # the training forward only; sampling (validation) stays eager
-        policy.model.forward = torch.compile(policy.model.forward, dynamic=False)
+        policy.velocity_values = torch.compile(policy.velocity_values, dynamic=False)
     loss = FlowMatchingLoss(policy, lambda_act=cfg.train.lambda_act,
                             lambda_tac=cfg.train.lambda_tac,
                             time_distribution=config.time_distribution)

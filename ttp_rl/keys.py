@@ -115,6 +115,20 @@ __all__ = [
     "TACTILE_VELOCITY_KEY",
     "TACTILE_SAMPLE_KEY",
     "TACTILE_NATIVE_KEY",
+    "TTP_KEY",
+    "QUERY_IMAGE_KEY",
+    "QUERY_TEXT_KEY",
+    "QUERY_STATE_KEY",
+    "QUERY_TACTILE_KEY",
+    "QUERY_TOKENS_KEY",
+    "QUERY_MASK_KEY",
+    "CONTEXT_KEYS_KEY",
+    "CONTEXT_VALUES_KEY",
+    "CONTEXT_MASK_KEY",
+    "ANSWER_FEATURES_KEY",
+    "ANSWER_ANCHORS_KEY",
+    "ANSWER_MASK_KEY",
+    "GATE_KEY",
     "tactile_native_key",
     "ENV_INFO_KEY",
     "SUCCESS_KEY",
@@ -185,6 +199,39 @@ TACTILE_NOISY_KEY: NestedKey = (VLA_TACTILE_KEY, "noisy")
 TACTILE_VELOCITY_KEY: NestedKey = (VLA_TACTILE_KEY, "velocity")
 #: float ``[*B, K, hands, 351]``: the sampler's predicted tactile chunk.
 TACTILE_SAMPLE_KEY: NestedKey = (VLA_TACTILE_KEY, "sample")
+
+
+# -- The model's intermediate values (ttp_rl.modules' components; flat batch ``B``) ------------
+#: Root of the model's intermediate values, which its components pass on by these keys.
+TTP_KEY: NestedKey = "ttp"
+#: float ``[B, V P, W]``: image patch tokens (built-in understanding expert).
+QUERY_IMAGE_KEY: NestedKey = (TTP_KEY, "query", "image")
+#: float ``[B, T_l, W]``: instruction tokens embedded (built-in understanding expert).
+QUERY_TEXT_KEY: NestedKey = (TTP_KEY, "query", "text")
+#: float ``[B, 1, W]``: the state token.
+QUERY_STATE_KEY: NestedKey = (TTP_KEY, "query", "state")
+#: float ``[B, L, W]``: the tactile-history tokens, one per frame (both hands).
+QUERY_TACTILE_KEY: NestedKey = (TTP_KEY, "query", "tactile")
+#: float ``[B, N_q, W]``: the query S_Q, in the understanding expert's input order.
+QUERY_TOKENS_KEY: NestedKey = (TTP_KEY, "query", "tokens")
+#: bool ``[B, N_q]``: True on the query's real tokens.
+QUERY_MASK_KEY: NestedKey = (TTP_KEY, "query", "mask")
+#: float ``[B, depth, H_kv, N_q, D]``: the understanding expert's per-layer keys (the context the
+#: experts attend to, cached once per chunk by the sampler).
+CONTEXT_KEYS_KEY: NestedKey = (TTP_KEY, "context", "keys")
+#: float ``[B, depth, H_kv, N_q, D]``: its per-layer values.
+CONTEXT_VALUES_KEY: NestedKey = (TTP_KEY, "context", "values")
+#: bool ``[B, N_q]``: the context's key mask.
+CONTEXT_MASK_KEY: NestedKey = (TTP_KEY, "context", "mask")
+#: float ``[B, E K, W_e]``: the experts' output features (action tokens, then tactile), before
+#: the gate and the velocity heads.
+ANSWER_FEATURES_KEY: NestedKey = (TTP_KEY, "answer", "features")
+#: float ``[B, E, W_e]``: MPG's noise-free anchors, one per expert.
+ANSWER_ANCHORS_KEY: NestedKey = (TTP_KEY, "answer", "anchors")
+#: bool ``[B, E K]``: True on the answer's unpadded tokens.
+ANSWER_MASK_KEY: NestedKey = (TTP_KEY, "answer", "mask")
+#: float ``[B]``: MPG's reliability gate g.
+GATE_KEY: NestedKey = (TTP_KEY, "gate")
 
 
 # -- Environments (ttp_rl.envs) ---------------------------------------------------------------

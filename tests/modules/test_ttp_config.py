@@ -3,7 +3,7 @@ import logging
 import pytest
 import torch
 
-from ttp_rl.modules import TTPConfig, build_model, get_config
+from ttp_rl.modules import TTPConfig, build_components, get_config
 
 log = logging.getLogger(__name__)
 
@@ -38,10 +38,18 @@ def test_unknown_preset():
 def test_paper_config_parameter_count_on_meta_device():
     cfg = TTPConfig.paper()
     with torch.device("meta"):
-        model = build_model(cfg)
+        parts = build_components(cfg)
+    model = torch.nn.ModuleList(m for n, m in parts.items() if m is not None and n in (
+        "image_encoder", "text_encoder", "state_encoder", "tactile_history_encoder",
+        "understanding", "experts"))
+
+    def count(*names):
+        return sum(p.numel() for n in names for p in parts[n].parameters())
+
     total = sum(p.numel() for p in model.parameters())
-    experts = sum(p.numel() for p in model.experts.blocks.parameters())
-    understanding = sum(p.numel() for p in model.understanding.parameters())
+    experts = sum(p.numel() for e in ("action_expert", "tactile_expert")
+                  for p in parts[e].layers.parameters())
+    understanding = count("image_encoder", "text_encoder", "understanding")
     log.info("paper config: %.3fB parameters (understanding %.3fB, experts' layers %.3fB)",
              total / 1e9, understanding / 1e9, experts / 1e9)
     # Qwen3-0.6B's 28 decoder layers hold ~0.44B parameters; two such experts

@@ -33,9 +33,9 @@ def test_adapter_loads_and_encodes(checkpoint):
     tokens = torch.randint(3, 259, (3, 5))
     mask = torch.ones(3, 5, dtype=torch.bool)
     extra = torch.randn(3, 2, 64)
-    ctx = vlm.encode(images, tokens, mask, extra, torch.ones(3, 2, dtype=torch.bool))
-    assert len(ctx.kv) == 2
-    assert ctx.kv[0][0].shape == (3, 2, 4 + 5 + 2, 16) and ctx.mask.shape == (3, 11)
+    k, v, kmask = vlm(images, tokens, mask, extra, torch.ones(3, 2, dtype=torch.bool))
+    assert k.shape == v.shape == (3, 2, 2, 4 + 5 + 2, 16)  # [B, depth, H_kv, N_q, D]
+    assert kmask.shape == (3, 11)
 
 
 def test_policy_with_internvl_samples_and_trains(checkpoint, micro_factory):
@@ -53,7 +53,8 @@ def test_policy_with_internvl_samples_and_trains(checkpoint, micro_factory):
     torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
     out = FlowMatchingLoss(policy)(make_fake_batch(cfg, 2))
     (out["loss_action"] + out["loss_tactile"]).backward()
-    grads = [p.grad for p in policy.model.understanding.parameters() if p.grad is not None]
+    assert "image_encoder" not in policy.encoders  # InternVL embeds the images itself
+    grads = [p.grad for p in policy.understanding.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)
 
 

@@ -13,11 +13,13 @@ from ttp_rl.modules.encoders import (
     TimeEmbedding,
 )
 from ttp_rl.modules.transformer import (
-    ExpertBlock,
-    ExpertLinear,
+    EXPERT_WEIGHTS,
+    ExpertLayer,
+    JointAttention,
     TransformerBlock,
     attention,
     attention_bias,
+    expert_linear,
     packed_attention,
     packed_mask,
 )
@@ -80,18 +82,35 @@ def test_masked_inputs_do_not_matter():
 
 
 def test_expert_linear_is_per_expert_matmul():
-    lin = ExpertLinear(3, 5, 7)
+    weight = torch.randn(3, 5, 7)
     x = torch.randn(3, 2, 4, 5)
-    y = lin(x)
+    y = expert_linear(x, weight)
     for e in range(3):
-        torch.testing.assert_close(y[e], x[e] @ lin.weight[e])
+        torch.testing.assert_close(y[e], x[e] @ weight[e])
+
+
+class _Joint:
+    """Two experts' layers run jointly: ``(xa, k, v, mask) -> xa``, as the experts' stream does."""
+
+    def __init__(self, kv_heads):
+        self.layers = [ExpertLayer(16, 4, kv_heads, 8, 32) for _ in range(2)]
+        self.joint = JointAttention(4, kv_heads, 8)
+        self.weights = tuple(torch.stack([getattr(layer, n) for layer in self.layers])
+                             for n in EXPERT_WEIGHTS)
+
+    def __call__(self, xa, k, v, mask, **kwargs):
+        return self.joint(xa, self.weights, k, v, mask, **kwargs)
 
 
 def _blocks(kv_heads):
     torch.manual_seed(0)
     q = TransformerBlock(24, 4, kv_heads, 8, 48)
-    a = ExpertBlock(2, 16, 4, kv_heads, 8, 32)
+    a = _Joint(kv_heads)
     return q, a
+
+
+def _packed(qb, ab, xq, xa, mask):
+    return packed_attention(qb, ab.joint, ab.weights, xq, xa, mask)
 
 
 def test_packed_equals_query_then_answer_and_query_ignores_answer():
@@ -107,10 +126,10 @@ def test_packed_equals_query_then_answer_and_query_ignores_answer():
         ya = ab(xa, k, v, torch.cat([qmask, amask], 1))
         mask = packed_mask(qmask, amask)
         assert mask.shape == (2, 17, 17) and not mask[:, :7, 7:].any()
-        pq, pa = packed_attention(qb, ab, xq, xa, mask)
+        pq, pa = _packed(qb, ab, xq, xa, mask)
         torch.testing.assert_close(pq, yq)
         torch.testing.assert_close(pa, ya)
-        pq2, _ = packed_attention(qb, ab, xq, xa * 10 + 3, mask)
+        pq2, _ = _packed(qb, ab, xq, xa * 10 + 3, mask)
         torch.testing.assert_close(pq2, yq)  # the query never attends to the answer
 
 
@@ -163,7 +182,7 @@ def test_expert_block_writes_the_kv_buffer_in_place():
         kbuf, vbuf = torch.cat([k, torch.full_like(k[:, :, :1], 7.0).expand(-1, -1, 10, -1)], 2), \
             torch.cat([v, torch.full_like(v[:, :, :1], 7.0).expand(-1, -1, 10, -1)], 2)
         got = ab(xa, kbuf, vbuf, attention_bias(keys, torch.float32), write_at=7)
-        _, ka, va = ab.qkv(xa)
+        _, ka, va = ab.joint.qkv(xa, ab.weights)
     torch.testing.assert_close(got, want)
     torch.testing.assert_close(kbuf[:, :, 7:], ka)
     torch.testing.assert_close(vbuf[:, :, 7:], va)

@@ -200,8 +200,7 @@ def test_key_map_renames_what_the_policy_reads_and_writes(micro_factory):
 def test_state_dict_holds_each_weight_once(micro_factory):
     policy = make_ttp_policy(micro_factory())
     sd = policy.state_dict()
-    model_sd = policy.model.state_dict()
-    assert len(sd) == len(model_sd)
+    assert all(name.startswith(("encoders.", "experts.")) for name in sd)
     ptrs = [t.data_ptr() for t in sd.values()]
     assert len(ptrs) == len(set(ptrs))
     # the velocity module trains the very parameters the sampler uses

@@ -5,7 +5,6 @@ import torch
 
 from ttp_rl import keys
 from ttp_rl.modules import euler_integrate, make_fake_batch, make_ttp_policy
-from ttp_rl.modules.model import Observation
 from ttp_rl.objectives import tactile_from_flow, tactile_to_flow
 
 
@@ -25,8 +24,14 @@ def test_euler_is_exact_for_a_constant_velocity():
 
 
 def _obs(policy, td):
-    specs = policy.sampler_module.module.specs
-    return Observation(*(td.get(s.key).reshape(-1, *td.get(s.key).shape[1:]) for s in specs))
+    return policy.observation_values(td)
+
+
+def _velocity(policy, obs, x_act, tau_act, x_tac, tau_tac):
+    """One velocity evaluation over the encoded query (the anchors: the inputs)."""
+    return policy.experts.velocity(policy.encode(obs), x_act=x_act, tau_act=tau_act, x_tac=x_tac,
+                                   tau_tac=tau_tac,
+                                   tactile_available=obs[keys.TACTILE_AVAILABLE_KEY])
 
 
 @pytest.mark.parametrize("changes", [{}, {"mpg": False}, {"tactile_expert": False},
@@ -57,15 +62,14 @@ def test_sampler_integrates_the_model_velocity(micro_factory, residual):
     policy = make_ttp_policy(cfg, tokenize=False)
     td = make_fake_batch(cfg, 2, targets=False)
     obs = _obs(policy, td)
-    model = policy.model
     noise_act, noise_tac = torch.randn(2, cfg.chunk, 200), torch.randn(2, cfg.chunk, 2, 351)
     with torch.no_grad():
         a, t = policy.sampler.sample(obs, noise_act=noise_act, noise_tac=noise_tac, num_steps=1)
         tau = torch.zeros(2)
-        v_act, v_tac, _ = model(obs, noise_act, tau, noise_tac, tau)
+        v_act, v_tac, _ = _velocity(policy, obs, noise_act, tau, noise_tac, tau)
     torch.testing.assert_close(a, noise_act + v_act)
     y = noise_tac + v_tac  # flow space
-    last = obs.tactile_history[:, -1]  # o_t [B, hands, 351]
+    last = obs[keys.TACTILE_HISTORY_KEY][:, -1]  # o_t [B, hands, 351]
     torch.testing.assert_close(t, last[:, None] + y / 2 if residual else (y + 1) / 2)
 
 
@@ -98,20 +102,22 @@ def test_tactile_head_clamps_at_one_over_n(micro_factory):
     cfg = micro_factory(num_denoise_steps=4)
     torch.manual_seed(0)
     policy = make_ttp_policy(cfg, tokenize=False)
-    model = policy.model
-    assert model.experts.tactile_min_remaining == 0.25
-    torch.nn.init.normal_(model.experts.tactile_out.weight, std=0.1)  # a non-trivial x1_hat
+    tactile = policy.components["tactile_expert"]
+    assert tactile.min_remaining == 0.25
+    torch.nn.init.normal_(tactile.head.weight, std=0.1)  # a non-trivial x1_hat
     seen = []
-    hook = model.experts.tactile_out.register_forward_hook(lambda m, i, o: seen.append(o))
+    hook = tactile.head.register_forward_hook(lambda m, i, o: seen.append(o))
     obs = _obs(policy, make_fake_batch(cfg, 2, targets=False))
     with torch.no_grad():
         _, tac = policy.sampler.sample(obs)
         assert len(seen) == 4
         x1_hat = seen[-1].view(2, cfg.chunk, 2, 351)
-        torch.testing.assert_close(tac, tactile_from_flow(x1_hat, obs.tactile_history[:, -1]))
+        last = obs[keys.TACTILE_HISTORY_KEY][:, -1]
+        torch.testing.assert_close(tac, tactile_from_flow(x1_hat, last))
         seen.clear()
         x_act, x_tac = torch.randn(2, cfg.chunk, 200), torch.randn(2, cfg.chunk, 2, 351)
-        _, v_tac, _ = model(obs, x_act, torch.full((2,), 0.5), x_tac, torch.full((2,), 0.999))
+        _, v_tac, _ = _velocity(policy, obs, x_act, torch.full((2,), 0.5), x_tac,
+                                torch.full((2,), 0.999))
         x1_hat = seen[-1].view(2, cfg.chunk, 2, 351)
         torch.testing.assert_close(v_tac, (x1_hat - x_tac) * 4)
     hook.remove()
@@ -130,11 +136,11 @@ def test_in_place_kv_buffers_match_concatenation(micro_factory):
     torch.testing.assert_close(a_grad.detach(), a_buf)
     torch.testing.assert_close(t_grad.detach(), t_buf)
     with pytest.raises(RuntimeError, match="no_grad"):
-        policy.model.encode_query(obs, reserve=True)
+        policy.experts.reserve(policy.encode(obs))
     with torch.no_grad():
-        ctx = policy.model.encode_query(obs, reserve=True)
+        ctx = policy.experts.reserve(policy.encode(obs))
     assert ctx.reserved == 2 * cfg.chunk
-    assert ctx.kv[0][0].shape[2] == ctx.mask.shape[1] + 2 * cfg.chunk
+    assert ctx.keys.shape[3] == ctx.mask.shape[1] + 2 * cfg.chunk  # [B, depth, H_kv, N, D]
 
 
 @pytest.mark.slow
@@ -143,7 +149,7 @@ def test_compiled_sampler_matches_eager(micro):
     chunks as eager, in both schedules."""
     torch.manual_seed(0)
     eager = make_ttp_policy(micro, tokenize=False)
-    compiled = make_ttp_policy(micro, tokenize=False, model=eager.model, compiled=True)
+    compiled = make_ttp_policy(micro, tokenize=False, components=eager.components, compiled=True)
     td = make_fake_batch(micro, 2, targets=False, generator=torch.Generator().manual_seed(1))
     obs = _obs(eager, td)
     for use_cache in (True, False):

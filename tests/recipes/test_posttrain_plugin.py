@@ -75,7 +75,7 @@ def test_load_pretrained_adapts_chunk_positions(checkpoint):
     saved = load_checkpoint(checkpoint / "checkpoints").model
     own = policy.state_dict()
     for name, value in saved.items():
-        if name.endswith(("action_in.pos", "tactile_in.pos")):
+        if name.endswith(("action.encoder.pos", "tactile.encoder.pos")):
             assert value.shape[1] == 32 and own[name].shape[1] == 24
             torch.testing.assert_close(own[name], value[:, :24])
         else:
@@ -84,14 +84,20 @@ def test_load_pretrained_adapts_chunk_positions(checkpoint):
 
 def test_load_pretrained_blind_drops_tactile_expert(checkpoint):
     from ttp_rl.modules import make_ttp_policy
+    from ttp_rl.train.checkpoint import load_checkpoint
 
     config = _post_config(tactile=False)
     policy = make_ttp_policy(config)
     report = load_pretrained(policy, checkpoint, config=config)
-    assert report["dropped"] and all(("tactile" in n or "mpg" in n) for n in report["dropped"])
+    dropped = report["dropped"]
+    # the tactile expert's own weights, and the gate (the blind variant has no MPG)
+    assert any(n.startswith("experts.tactile.") for n in dropped)
+    assert all(n.startswith(("experts.tactile.", "experts.gate.")) for n in dropped), dropped
     assert not report["missing"]
-    stacked = [a for a in report["adapted"] if "tactile expert dropped" in a]
-    assert stacked  # the experts' [2, ...] parameters keep the action expert's slice
+    own = policy.state_dict()
+    saved = load_checkpoint(checkpoint / "checkpoints").model
+    torch.testing.assert_close(own["experts.action.layers.0.qkv"],
+                               saved["experts.action.layers.0.qkv"])  # the action expert kept
 
 
 def test_load_pretrained_architecture_mismatch_names_fields(checkpoint):
@@ -202,7 +208,7 @@ def test_end_to_end_checkpoint_blind(tmp_path, demo_cache, checkpoint):
     from ttp_rl.train.checkpoint import load_checkpoint
 
     names = load_checkpoint(tmp_path / "run" / "checkpoints").model
-    assert not any("tactile_in" in n or "tactile_out" in n for n in names)
+    assert not any(n.startswith("experts.tactile.") for n in names)
 
 
 @pytest.mark.sim

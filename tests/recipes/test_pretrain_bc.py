@@ -206,10 +206,10 @@ def test_ablation_switches_change_the_model(dataset):
         return sum(p.numel() for p in make_ttp_policy(cfg).parameters())
 
     full = names(base)
-    assert any(".mpg." in n for n in full) and not any(".mpg." in n for n in names(no_mpg))
-    # the tactile expert's MoT weights are stacked with the action expert's on a leading axis:
-    # switching it off removes its in/out layers and halves the stacked expert weights
-    assert any("tactile_in" in n for n in full) and not any("tactile_in" in n for n in names(no_tac))
+    assert any(".gate." in n for n in full) and not any(".gate." in n for n in names(no_mpg))
+    # "w/o tac-pred" leaves the tactile expert out of the composition: all its weights go
+    assert any(n.startswith("experts.tactile.") for n in full)
+    assert not any(n.startswith("experts.tactile.") for n in names(no_tac))
     assert count(no_tac) < count(base) - count(no_tac) // 10
 
     def episodes(fraction):

@@ -197,8 +197,10 @@ def load_checkpoint_policy(path: str | os.PathLike, *,
                               f"history={config.history!r}")
     norms = {name: _normalizer(ck.extra, name, ck.path) for name in _NORMALIZERS}
     policy = make_ttp_policy(config)
+    from ttp_rl.modules.legacy import upgrade_state_dict
+
     try:
-        policy.load_state_dict(ck.model)
+        policy.load_state_dict(upgrade_state_dict(ck.model))
     except RuntimeError as err:
         raise CheckpointError(f"{ck.path / 'model.safetensors'}: the weights do not fit the "
                               f"checkpoint's ttp_config ({err})") from err

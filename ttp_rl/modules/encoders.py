@@ -14,7 +14,7 @@ from torch import nn
 
 __all__ = [
     "ImagePatchEncoder", "TextEncoder", "StateEncoder", "TactileHistoryEncoder",
-    "TimeEmbedding", "ActionChunkEncoder", "TactileChunkEncoder",
+    "QueryAssembler", "TimeEmbedding", "ActionChunkEncoder", "TactileChunkEncoder",
 ]
 
 
@@ -101,6 +101,35 @@ class TactileHistoryEncoder(nn.Module):
 
     def forward(self, history: torch.Tensor, available: torch.Tensor) -> torch.Tensor:
         return self.frames(history * 2.0 - 1.0, available) + self.pos[:, : history.shape[1]]
+
+
+class QueryAssembler(nn.Module):
+    """The query ``S_Q``: the encoders' tokens concatenated, and its key mask (no weights).
+
+    ``image_text=True`` (built-in understanding expert): ``(image [B, V P, W], text [B, T_l, W],
+    text_mask [B, T_l], state [B, 1, W], tactile [B, L, W], history_is_pad [B, L])`` ->
+    ``(tokens [B, N_q, W], mask [B, N_q])`` in the order image, language, state, tactile.
+    ``image_text=False`` (InternVL, which embeds images and text itself): ``(state, tactile,
+    history_is_pad)`` -> the state and tactile tokens ``[B, 1 + L, W]`` and their mask.
+    """
+
+    def __init__(self, *, image_text: bool = True) -> None:
+        super().__init__()
+        self.image_text = image_text
+
+    def forward(self, *inputs: torch.Tensor):
+        if self.image_text:
+            image, text, text_mask, state, tactile, history_is_pad = inputs
+        else:
+            state, tactile, history_is_pad = inputs
+        ones = torch.ones(state.shape[0], 1, dtype=torch.bool, device=state.device)
+        extra = torch.cat([state, tactile], 1)  # [B, 1 + L, W]
+        extra_mask = torch.cat([ones, ~history_is_pad], 1)  # [B, 1 + L]
+        if not self.image_text:
+            return extra, extra_mask
+        img_mask = torch.ones(image.shape[:2], dtype=torch.bool, device=image.device)
+        tokens = torch.cat([image, text, extra.to(image.dtype)], dim=1)  # [B, N_q, W]
+        return tokens, torch.cat([img_mask, text_mask, extra_mask], dim=1)  # [B, N_q]
 
 
 class TimeEmbedding(nn.Module):

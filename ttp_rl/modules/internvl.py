@@ -30,8 +30,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ttp_rl.modules.understanding import QueryContext
-
 __all__ = ["InternVLUnderstanding", "HAS_TRANSFORMERS"]
 
 HAS_TRANSFORMERS = importlib.util.find_spec("transformers") is not None
@@ -116,9 +114,11 @@ class InternVLUnderstanding(nn.Module):
                               align_corners=False)
         return (x - self.mean) / self.std
 
-    def encode(self, images: torch.Tensor, tokens: torch.Tensor, tokens_mask: torch.Tensor,
-               extra: torch.Tensor, extra_mask: torch.Tensor) -> QueryContext:
-        """Run InternVL over ``[image, language, extra]``; returns the per-layer keys/values."""
+    def forward(self, images: torch.Tensor, tokens: torch.Tensor, tokens_mask: torch.Tensor,
+                extra: torch.Tensor, extra_mask: torch.Tensor):
+        """Run InternVL over ``[image, language, extra]`` (``extra [B, N_e, W]``: the state and
+        tactile-history tokens); returns the per-layer ``(keys, values [B, depth, H_kv, N_q, D],
+        mask [B, N_q])``."""
         b, v = images.shape[:2]
         feats = self.model.get_image_features(
             pixel_values=self._pixels(images), vision_feature_layer=self.feature_layer,
@@ -133,4 +133,6 @@ class InternVLUnderstanding(nn.Module):
         cache = out.get("cache", None)
         if cache is None:
             cache = out.get("past_key_values")
-        return QueryContext(_layer_kv(cache, self.depth), mask)
+        kv = _layer_kv(cache, self.depth)
+        return (torch.stack([k for k, _ in kv], 1), torch.stack([v for _, v in kv], 1),
+                mask)  # [B, depth, H_kv, N_q, D]

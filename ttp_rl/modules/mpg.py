@@ -69,7 +69,7 @@ class ManifoldPreservingGate(nn.Module):
         lam: ``lambda``. tau: ``tau_g``. num_anchors: 2 (action, tactile) or 1 (action only).
 
     >>> gate = ManifoldPreservingGate(width=8, dim=4, num_projections=16, lam=0.1, tau=1.0)
-    >>> h, g = gate(torch.randn(3, 5, 8), [torch.randn(3, 8), torch.randn(3, 8)])
+    >>> h, g = gate(torch.randn(3, 5, 8), torch.randn(3, 2, 8))
     >>> h.shape, g.shape
     (torch.Size([3, 5, 8]), torch.Size([3]))
     """
@@ -96,9 +96,13 @@ class ManifoldPreservingGate(nn.Module):
         d = torch.stack(dists, 0).mean(0)  # [B]
         return torch.exp(-d / self.tau)
 
-    def forward(self, h: torch.Tensor, anchors: list[torch.Tensor], mask: torch.Tensor | None = None,
-                directions: torch.Tensor | None = None):
-        """Returns ``(H~ [B, N, W], g [B])``; ``directions [M, d]`` are drawn afresh if ``None``."""
+    def forward(self, h: torch.Tensor, anchors: torch.Tensor | list[torch.Tensor],
+                mask: torch.Tensor | None = None, directions: torch.Tensor | None = None):
+        """Returns ``(H~ [B, N, W], g [B])`` from ``H [B, N, W]``, the anchors ``[B, E, W]`` (or a
+        list of ``E`` tensors ``[B, W]``) and the token mask ``[B, N]``; ``directions [M, d]`` are
+        drawn afresh if ``None``."""
+        if isinstance(anchors, torch.Tensor):
+            anchors = list(anchors.unbind(1))  # E x [B, W]
         if directions is None:
             directions = random_directions(self.num_projections, self.dim, device=h.device, dtype=h.dtype)
         e_obs = self.obs_proj(h)  # [B, N, d]

@@ -1,13 +1,25 @@
-"""``make_ttp_policy``: the TTP model bound to ttp_rl's keys, as a TensorDictSequential.
+"""``make_ttp_policy``: TTP's components composed into a sampling policy and a velocity module.
+
+The data flow (flat batch ``B``; :mod:`ttp_rl.modules.components` lists every component's keys)::
+
+    image [B, V, 3, H, W] --image_encoder--> [B, V P, W] --+
+    tokens [B, T_l] ------text_encoder-----> [B, T_l, W] --+
+    state, mask [B, 200] --state_encoder---> [B, 1, W] ----+--query--> S_Q [B, N_q, W], mask
+    history [B, L, 2, 351] -tactile_history_encoder-> [B, L, W]      |
+                                                          understanding (once per chunk)
+                                                                      v
+                                 context: keys / values [B, depth, H_kv, N_q, D], mask [B, N_q]
+                                                                      |
+    noisy chunks [B, K, 200], [B, K, 2, 351], flow times [B] --experts (MoT: action_expert,
+                                      tactile_expert, gate)--> velocities, same shapes
 
 The policy (``policy(td)``) samples: it reads the observation keys and writes
 ``("vla_action", "sample")`` ``[*B, K, 200]`` and ``("vla_tactile", "sample")``
 ``[*B, K, hands, 351]`` (tactile data units, not clipped), and optionally the embodiment's native
-action. ``policy.velocity_module`` is the training-time velocity field the loss calls: it reads the
-observation, the noisy chunks and flow times written by
+action. ``policy.velocity_module`` is the training-time velocity field the loss calls: it reads
+the observation, the noisy chunks and flow times written by
 :class:`~ttp_rl.objectives.FlowMatchingLoss`, the chunk pad mask and (with MPG) the clean chunks
-as noise-free anchors, and writes the velocities. Both share one :class:`TTPModel`
-(``policy.model``).
+as noise-free anchors, and writes the velocities. Both run the same components.
 
 >>> import torch
 >>> from ttp_rl.modules import TTPConfig, make_ttp_policy, make_fake_batch
@@ -30,8 +42,9 @@ import dataclasses
 from collections.abc import Mapping
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from tensordict.utils import NestedKey
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 
 from ttp_rl.keys import (
@@ -42,13 +55,17 @@ from ttp_rl.keys import (
     ACTION_KEY,
     ACTION_NOISY_KEY,
     ACTION_SAMPLE_KEY,
-    ACTION_VELOCITY_KEY,
+    CONTEXT_KEYS_KEY,
+    CONTEXT_MASK_KEY,
+    CONTEXT_VALUES_KEY,
     IMAGE_KEY,
     INSTRUCTION_KEY,
     INSTRUCTION_TOKENS_KEY,
     INSTRUCTION_TOKENS_MASK_KEY,
     NUM_HANDS,
     NUM_TAXELS,
+    QUERY_MASK_KEY,
+    QUERY_TOKENS_KEY,
     STATE_KEY,
     STATE_MASK_KEY,
     TACTILE_AVAILABLE_KEY,
@@ -58,50 +75,25 @@ from ttp_rl.keys import (
     TACTILE_HISTORY_KEY,
     TACTILE_NOISY_KEY,
     TACTILE_SAMPLE_KEY,
-    TACTILE_VELOCITY_KEY,
 )
 from ttp_rl.modules.checks import InputSpec, RequireKeys, check_inputs
+from ttp_rl.modules.components import (
+    COMPONENT_NAMES,
+    ENCODER_NAMES,
+    build_components,
+    describe_components,
+    run_components,
+)
 from ttp_rl.modules.config import TTPConfig
-from ttp_rl.modules.experts import TTPExperts
-from ttp_rl.modules.model import Observation, TTPModel
+from ttp_rl.modules.mot import MixtureOfTransformers, QueryContext
 from ttp_rl.modules.sampler import FlowSampler
 from ttp_rl.modules.tokenizer import InstructionTokenizer
-from ttp_rl.modules.understanding import BuiltinUnderstanding
-from ttp_rl.objectives.flow_matching import tactile_to_flow
 
-__all__ = ["build_model", "make_ttp_policy", "TTPPolicy", "observation_specs"]
-
-
-def build_model(config: TTPConfig) -> TTPModel:
-    """Build the :class:`TTPModel` of ``config`` (explicit keyword arguments from here down)."""
-    c = config
-    if c.understanding == "internvl":
-        from ttp_rl.modules.internvl import InternVLUnderstanding
-
-        understanding = InternVLUnderstanding.from_pretrained(
-            c.vlm_path, image_size=c.image_size, num_views=c.num_views)
-        depth, kv_heads, head_dim = understanding.depth, understanding.kv_heads, understanding.head_dim
-        heads = c.heads
-    else:
-        understanding = BuiltinUnderstanding(
-            width=c.width, depth=c.depth, heads=c.heads, kv_heads=c.num_kv_heads,
-            head_dim=c.attn_head_dim, mlp_hidden=c.mlp_size, image_size=c.image_size,
-            patch_size=c.patch_size, num_views=c.num_views, vocab_size=c.vocab_size,
-            max_text_len=c.max_text_len)
-        depth, heads, kv_heads, head_dim = c.depth, c.heads, c.num_kv_heads, c.attn_head_dim
-    experts = TTPExperts(
-        width=c.expert_size, depth=depth, heads=heads, kv_heads=kv_heads, head_dim=head_dim,
-        mlp_hidden=c.expert_mlp_size, chunk=c.chunk, action_dim=ACTION_DIM, num_hands=NUM_HANDS,
-        num_taxels=NUM_TAXELS, tactile_expert=c.tactile_expert, mpg=c.mpg, mpg_dim=c.mpg_size,
-        mpg_projections=c.mpg_projections, mpg_lambda=c.mpg_lambda, mpg_tau=c.mpg_tau,
-        tactile_min_remaining=1.0 / c.num_denoise_steps)
-    return TTPModel(understanding=understanding, experts=experts, action_dim=ACTION_DIM,
-                    history=c.history, num_hands=NUM_HANDS, num_taxels=NUM_TAXELS,
-                    tactile_residual=c.tactile_residual)
+__all__ = ["make_ttp_policy", "TTPPolicy", "observation_specs"]
 
 
 def observation_specs(config: TTPConfig) -> list[InputSpec]:
-    """The observation inputs, in :class:`Observation` order."""
+    """The observation inputs (``[*B, ...]``) the policy checks at its edge."""
     c, h, n = config, NUM_HANDS, NUM_TAXELS
     return [
         InputSpec(IMAGE_KEY, (c.num_views, 3, c.image_size, c.image_size), "uint8"),
@@ -115,117 +107,185 @@ def observation_specs(config: TTPConfig) -> list[InputSpec]:
     ]
 
 
-def _flat(x: torch.Tensor | None, tail: int) -> torch.Tensor | None:
-    return None if x is None else x.reshape(-1, *x.shape[x.ndim - tail:])  # [B, *tail]
+def _velocity_specs(config: TTPConfig, experts: MixtureOfTransformers) -> list[InputSpec]:
+    c, h, n = config, NUM_HANDS, NUM_TAXELS
+    specs = observation_specs(config) + [
+        InputSpec(ACTION_NOISY_KEY, (c.chunk, ACTION_DIM), "float", finite=True),
+        InputSpec(ACTION_FLOW_TIME_KEY, (), "float", finite=True)]
+    if experts.tactile is not None:
+        specs += [InputSpec(TACTILE_NOISY_KEY, (c.chunk, h, n), "float", finite=True),
+                  InputSpec(TACTILE_FLOW_TIME_KEY, (), "float", finite=True)]
+    specs.append(InputSpec(ACTION_IS_PAD_KEY, (c.chunk,), "bool"))
+    if experts.gate is not None:
+        specs.append(InputSpec(ACTION_CHUNK_KEY, (c.chunk, ACTION_DIM), "float"))
+        if experts.tactile is not None:
+            specs.append(InputSpec(TACTILE_CHUNK_KEY, (c.chunk, h, n), "float"))
+    return specs
 
 
-def _unflat(x: torch.Tensor | None, batch: torch.Size, tail: int) -> torch.Tensor | None:
-    return None if x is None else x.reshape(*batch, *x.shape[x.ndim - tail:])  # [*B, *tail]
+class _Edge:
+    """The policy's tensordict edge: checks ``specs``, flattens ``[*B]`` to ``B`` and renames
+    the user's keys (``key_map``) to the components' keys, and back."""
+
+    def __init__(self, specs: list[InputSpec], rename, check_finite: bool) -> None:
+        self.inner = [unravel_key(s.key) for s in specs]
+        self.specs = [dataclasses.replace(s, key=rename(s.key)) for s in specs]
+        self.check_finite = check_finite
+
+    def read(self, td: TensorDictBase) -> tuple[dict, torch.Size]:
+        vals = [td.get(s.key) for s in self.specs]
+        batch = check_inputs(self.specs, vals, check_finite=self.check_finite)
+        return {k: v.reshape(-1, *v.shape[len(batch):])  # [B, *tail]
+                for k, v, s in zip(self.inner, vals, self.specs)}, batch
 
 
-_OBS_TAILS = (4, 1, 1, 1, 1, 3, 1, 1)
+class _VelocityModule(TensorDictModuleBase):
+    """Training-time velocity field: the components over the observation and the noisy chunks."""
 
-
-class _VelocityHead(nn.Module):
-    """Tensor adapter of :meth:`TTPModel.forward` with key-naming input checks; ``[*B, ...]``."""
-
-    def __init__(self, model: TTPModel, specs: list[InputSpec], *, check_finite: bool = True):
+    def __init__(self, policy: TTPPolicy, specs: list[InputSpec], rename,
+                 check_finite: bool) -> None:
         super().__init__()
-        self.model, self.specs, self.check_finite = model, specs, check_finite
+        # the policy's components, registered here too, so .parameters() are the policy's
+        self.encoders, self.experts = policy.encoders, policy.experts
+        object.__setattr__(self, "_policy", policy)
+        self.edge = _Edge(specs, rename, check_finite)
+        self.in_keys = [s.key for s in self.edge.specs]
+        self.out_keys = [rename(k) for k in policy.experts.out_keys]
+        self.tactile_residual = policy.experts.tactile_residual  # read by FlowMatchingLoss
 
-    def forward(self, *args):
-        batch = check_inputs(self.specs, args, check_finite=self.check_finite)
-        tac = self.model.tactile_expert
-        obs = Observation(*(_flat(a, t) for a, t in zip(args[:8], _OBS_TAILS)))
-        rest = list(args[8:])
-        x_act, tau_act = _flat(rest.pop(0), 2), rest.pop(0).reshape(-1)
-        x_tac = tau_tac = None
-        if tac:
-            x_tac, tau_tac = _flat(rest.pop(0), 3), rest.pop(0).reshape(-1)
-        is_pad = _flat(rest.pop(0), 1)
-        anchor_act = anchor_tac = None
-        if self.model.mpg:
-            anchor_act = _flat(rest.pop(0), 2)
-            # the clean chunk in the tactile flow space (residual: relative to o_t [B, hands, 351])
-            ref = obs.tactile_history[:, -1] if self.model.tactile_residual else None
-            anchor_tac = tactile_to_flow(_flat(rest.pop(0), 3), ref) if tac else None
-        v_act, v_tac, _ = self.model(obs, x_act, tau_act, x_tac, tau_tac, is_pad=is_pad,
-                                     anchor_act=anchor_act, anchor_tac=anchor_tac)
-        if tac:
-            return _unflat(v_act, batch, 2), _unflat(v_tac, batch, 3)
-        return _unflat(v_act, batch, 2)
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        values, batch = self.edge.read(tensordict)
+        out = self._policy.velocity_values(values)
+        for key, inner in zip(self.out_keys, self._policy.experts.out_keys, strict=True):
+            v = out[unravel_key(inner)]
+            tensordict.set(key, v.reshape(*batch, *v.shape[1:]))  # [*B, K, ...]
+        return tensordict
 
 
-class _SampleHead(nn.Module):
-    """Tensor adapter of :class:`FlowSampler` with input checks; ``[*B, ...]`` in and out."""
+class TTPPolicy(TensorDictModuleBase):
+    """TTP's components composed: ``policy(td)`` samples, ``policy.velocity_module`` is the
+    velocity field for :class:`~ttp_rl.objectives.FlowMatchingLoss`.
 
-    def __init__(self, sampler: FlowSampler, specs: list[InputSpec], *, check_finite: bool = True):
-        super().__init__()
-        self.sampler, self.specs, self.check_finite = sampler, specs, check_finite
-
-    def forward(self, *args):
-        batch = check_inputs(self.specs, args, check_finite=self.check_finite)
-        obs = Observation(*(_flat(a, t) for a, t in zip(args, _OBS_TAILS)))
-        action, tactile = self.sampler.sample(obs)
-        if tactile is None:
-            return _unflat(action, batch, 2)
-        return _unflat(action, batch, 2), _unflat(tactile, batch, 3)
-
-
-class _NativeAction(nn.Module):
-    """Unified chunk ``[*B, K, 200]`` -> the embodiment's native chunk ``[*B, K, native_dim]``."""
-
-    def __init__(self, embodiment_name: str) -> None:
-        super().__init__()
-        from ttp_rl.spaces.embodiments import get_embodiment
-
-        self.embodiment = get_embodiment(embodiment_name)
-
-    def forward(self, unified: torch.Tensor) -> torch.Tensor:
-        # unused unified dims of a sampled chunk are noise, hence strict=False; validate=False
-        # keeps the step free of host syncs
-        return self.embodiment.from_unified(unified, strict=False, validate=False)
-
-
-class TTPPolicy(TensorDictSequential):
-    """The sampling policy; ``.velocity_module`` (training), ``.model``, ``.config``.
-
-    ``velocity_module`` and ``model`` share the sampler's parameters and are kept out of the
-    module registry, so ``policy.state_dict()`` holds each weight once; to checkpoint the
-    weights alone, save ``policy.model.state_dict()`` (clean, backbone-first names).
+    Attributes:
+        encoders: ``nn.ModuleDict`` of the observation side (:data:`ENCODER_NAMES`, in order).
+        experts: the :class:`~ttp_rl.modules.mot.MixtureOfTransformers` (action expert, tactile
+            expert, gate).
+        components: every component by name (:data:`COMPONENT_NAMES`), see :meth:`describe`.
+        sampler: the :class:`~ttp_rl.modules.sampler.FlowSampler` over these components.
+        velocity_module, config.
     """
 
-    def __init__(self, *modules, velocity_module: TensorDictSequential, model: TTPModel,
-                 config: TTPConfig) -> None:
-        super().__init__(*modules)
-        object.__setattr__(self, "_velocity_module", velocity_module)
-        object.__setattr__(self, "_model", model)
-        self.config = config
+    def __init__(self, *, components: Mapping[str, nn.Module | None], config: TTPConfig,
+                 tokenize: bool, use_cache: bool, num_steps: int | None,
+                 embodiment: str | None, native_action_key: NestedKey, check_finite: bool,
+                 key_map: Mapping[NestedKey, NestedKey], compiled: bool) -> None:
+        super().__init__()
+        c, self.config = config, config
+        self.encoders = nn.ModuleDict({n: components[n] for n in ENCODER_NAMES
+                                       if components.get(n) is not None})
+        self.experts = components["experts"]
+        mapping = {unravel_key(k): v for k, v in key_map.items()}
+
+        def rename(key: NestedKey) -> NestedKey:
+            return mapping.get(unravel_key(key), key)
+
+        self.tokenizer = InstructionTokenizer(
+            max_len=c.max_text_len, text_key=rename(INSTRUCTION_KEY),
+            tokens_key=rename(INSTRUCTION_TOKENS_KEY),
+            mask_key=rename(INSTRUCTION_TOKENS_MASK_KEY)) if tokenize else None
+        self.edge = _Edge(observation_specs(c), rename, check_finite)
+        self.require = RequireKeys(self.edge.specs)
+        self.sample_keys = [rename(ACTION_SAMPLE_KEY)]
+        if self.experts.tactile is not None:
+            self.sample_keys.append(rename(TACTILE_SAMPLE_KEY))
+        self.native = None
+        if embodiment is not None:
+            from ttp_rl.spaces.embodiments import get_embodiment
+
+            self.native = (get_embodiment(embodiment), native_action_key)
+        pre = [self.tokenizer] if tokenize else []
+        made = {unravel_key(k) for m in pre for k in m.out_keys}  # as TensorDictSequential does
+        self.in_keys = list(dict.fromkeys([k for m in pre for k in m.in_keys] + [
+            s.key for s in self.edge.specs if unravel_key(s.key) not in made]))
+        self.out_keys = list(self.sample_keys) + ([native_action_key] if self.native else [])
+        velocity = _VelocityModule(self, _velocity_specs(c, self.experts), rename, check_finite)
+        vel = TensorDictSequential(*pre, RequireKeys(velocity.edge.specs), velocity)
+        vel.tactile_residual = velocity.tactile_residual
+        object.__setattr__(self, "_velocity_module", vel)  # shares this policy's parameters
+        self.sampler = FlowSampler(policy=self, num_steps=num_steps or c.num_denoise_steps,
+                                   use_cache=use_cache, chunk=c.chunk, action_dim=ACTION_DIM,
+                                   num_hands=NUM_HANDS, num_taxels=NUM_TAXELS, compiled=compiled)
+
+    # -- the composition ---------------------------------------------------------------------
+    @property
+    def understanding(self) -> TensorDictModuleBase:
+        return self.encoders["understanding"]
+
+    @property
+    def components(self) -> dict[str, TensorDictModuleBase]:
+        """The named components, in the order they run: the encoders, the understanding
+        expert, ``experts`` (the Mixture-of-Transformers of the action and tactile experts) and
+        the ``gate`` it runs; the experts themselves are ``experts.action`` /
+        ``experts.tactile``."""
+        comps: dict[str, TensorDictModuleBase] = dict(self.encoders.items())
+        comps["experts"] = self.experts
+        if self.experts.gate is not None:
+            comps["gate"] = self.experts.gate
+        return comps
+
+    def describe(self) -> str:
+        """The components with their module class, keys and parameter counts, as a table."""
+        return describe_components(self.components, experts=self.experts.experts)
 
     @property
     def velocity_module(self) -> TensorDictSequential:
         return self._velocity_module
 
-    @property
-    def model(self) -> TTPModel:
-        return self._model
+    def observation_values(self, tensordict: TensorDictBase) -> dict:
+        """The observation, checked, as the components read it: ``{key: [B, ...]}`` (``[*B]``
+        flattened; the sampler's and :meth:`encode`'s input)."""
+        return self.edge.read(tensordict)[0]
 
-    @property
-    def sampler(self) -> FlowSampler:
-        return self.sampler_module.module.sampler
+    def query(self, values: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """The encoders before the understanding expert: query tokens ``[B, N_q, W]``, mask."""
+        out = run_components([m for n, m in self.encoders.items() if n != "understanding"],
+                             dict(values))
+        return out[QUERY_TOKENS_KEY], out[QUERY_MASK_KEY]
 
-    @property
-    def sampler_module(self) -> TensorDictModule:
-        return next(m for m in self.module if isinstance(getattr(m, "module", None), _SampleHead))
+    def encode(self, values: dict) -> QueryContext:
+        """The cacheable context from the observation ``values`` (``{key: [B, ...]}``)."""
+        out = run_components(self.encoders.values(), dict(values))
+        return QueryContext(out[CONTEXT_KEYS_KEY], out[CONTEXT_VALUES_KEY], out[CONTEXT_MASK_KEY])
+
+    def velocity_values(self, values: dict) -> dict:
+        """One training velocity evaluation: every component over ``values`` (observation,
+        noisy chunks, flow times, pad mask, clean chunks) -> ``{velocity key: tensor}``."""
+        return self.experts.velocity_values(run_components(self.encoders.values(), dict(values)))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.tokenizer is not None:
+            tensordict = self.tokenizer(tensordict)
+        self.require(tensordict)
+        values, batch = self.edge.read(tensordict)
+        out = self.sampler.sample(values)
+        for key, v in zip(self.sample_keys, out, strict=False):
+            tensordict.set(key, v.reshape(*batch, *v.shape[1:]))  # [*B, K, ...]
+        if self.native is not None:
+            embodiment, key = self.native
+            # unused unified dims of a sampled chunk are noise, hence strict=False; validate=False
+            # keeps the step free of host syncs
+            unified = tensordict.get(self.sample_keys[0])
+            tensordict.set(key, embodiment.from_unified(unified, strict=False, validate=False))
+        return tensordict
 
 
 def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool = True,
                     num_steps: int | None = None, embodiment: str | None = None,
                     native_action_key: NestedKey = ACTION_KEY, check_finite: bool = True,
-                    model: TTPModel | None = None,
+                    components: Mapping[str, nn.Module | None] | None = None,
                     key_map: Mapping[NestedKey, NestedKey] | None = None,
                     compiled: bool = False) -> TTPPolicy:
-    """Build the TTP policy.
+    """Build the TTP policy from ``config``'s components.
 
     Args:
         config: a :class:`TTPConfig` (``TTPConfig.tiny()`` etc.).
@@ -239,57 +299,32 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
         embodiment: also write the native action chunk of this embodiment (see
             :func:`ttp_rl.spaces.embodiments.get_embodiment`) at ``native_action_key``.
         check_finite: raise on NaN/inf in the float observations.
-        model: reuse an existing :class:`TTPModel` (e.g. trained weights) instead of building one.
+        components: replace or leave out components by name (:data:`COMPONENT_NAMES`), e.g.
+            ``{"tactile_history_encoder": my_module}`` (a ``TensorDictModule`` bound to the same
+            keys), ``{"gate": None}`` or ``{"tactile_expert": None}``; the experts are
+            :class:`~ttp_rl.modules.experts.ActionExpert` / ``TactileExpert`` modules. Passing
+            another policy's ``.components`` shares its weights.
         key_map: rename keys of ttp_rl's layout, ``{default_key: your_key}``, for everything the
-            policy and its velocity module read and write (e.g. an env's image key). The
-            modules' ``in_keys`` / ``out_keys`` then show the renamed keys; pair it with
-            :meth:`FlowMatchingLoss.set_keys` for the loss's own keys.
-        compiled: ``torch.compile`` the sampler's query encoder and per-step velocity (see
+            policy and its velocity module read and write at their edge (e.g. an env's image
+            key); pair it with :meth:`FlowMatchingLoss.set_keys` for the loss's own keys.
+        compiled: ``torch.compile`` the sampler's query encoding and per-step velocity (see
             :class:`~ttp_rl.modules.sampler.FlowSampler`; the first chunk pays the compilation).
     """
-    model = build_model(config) if model is None else model
-    if model.tactile_residual != config.tactile_residual:
-        raise ValueError(f"make_ttp_policy: the model's tactile_residual={model.tactile_residual} "
-                         f"differs from the config's {config.tactile_residual}")
-    kmap = dict(key_map or {})
+    given = dict(components or {})
+    unknown = sorted(set(given) - set(COMPONENT_NAMES) - {"experts"})
+    if unknown:
+        raise ValueError(f"make_ttp_policy: unknown components {unknown}; known: "
+                         f"{list(COMPONENT_NAMES)}")
+    time = None
+    mot = given.pop("experts", None)
+    if mot is not None:  # another policy's experts: their parts (and time embedding) are reused
+        time = mot.time
+        for name, part in (("action_expert", mot.action), ("tactile_expert", mot.tactile),
+                           ("gate", mot.gate)):
+            given.setdefault(name, part)
+    built = build_components(config, time=time, **given)
+    return TTPPolicy(components=built, config=config, tokenize=tokenize, use_cache=use_cache,
+                     num_steps=num_steps, embodiment=embodiment,
+                     native_action_key=native_action_key, check_finite=check_finite,
+                     key_map=dict(key_map or {}), compiled=compiled)
 
-    def rk(key: NestedKey) -> NestedKey:
-        return kmap.get(key, key)
-
-    def rs(specs: list[InputSpec]) -> list[InputSpec]:
-        return [dataclasses.replace(s, key=rk(s.key)) for s in specs]
-
-    obs_specs = rs(observation_specs(config))
-    obs_keys = [s.key for s in obs_specs]
-    c, h, n = config, NUM_HANDS, NUM_TAXELS
-    vel_specs = obs_specs + rs([
-        InputSpec(ACTION_NOISY_KEY, (c.chunk, ACTION_DIM), "float", finite=True),
-        InputSpec(ACTION_FLOW_TIME_KEY, (), "float", finite=True)])
-    if c.tactile_expert:
-        vel_specs += rs([InputSpec(TACTILE_NOISY_KEY, (c.chunk, h, n), "float", finite=True),
-                         InputSpec(TACTILE_FLOW_TIME_KEY, (), "float", finite=True)])
-    vel_specs += rs([InputSpec(ACTION_IS_PAD_KEY, (c.chunk,), "bool")])
-    if c.mpg:
-        vel_specs += rs([InputSpec(ACTION_CHUNK_KEY, (c.chunk, ACTION_DIM), "float")])
-        if c.tactile_expert:
-            vel_specs += rs([InputSpec(TACTILE_CHUNK_KEY, (c.chunk, h, n), "float")])
-    vel_out = [rk(ACTION_VELOCITY_KEY)] + ([rk(TACTILE_VELOCITY_KEY)] if c.tactile_expert else [])
-    pre = [InstructionTokenizer(max_len=c.max_text_len, text_key=rk(INSTRUCTION_KEY),
-                                tokens_key=rk(INSTRUCTION_TOKENS_KEY),
-                                mask_key=rk(INSTRUCTION_TOKENS_MASK_KEY))] if tokenize else []
-    velocity = TensorDictModule(_VelocityHead(model, vel_specs, check_finite=check_finite),
-                                in_keys=[s.key for s in vel_specs], out_keys=vel_out)
-    velocity_module = TensorDictSequential(*pre, RequireKeys(vel_specs), velocity)
-    velocity_module.tactile_residual = model.tactile_residual  # read by FlowMatchingLoss
-
-    sampler = FlowSampler(model=model, num_steps=num_steps or c.num_denoise_steps,
-                          use_cache=use_cache, chunk=c.chunk, action_dim=ACTION_DIM,
-                          num_hands=h, num_taxels=n, compiled=compiled)
-    sample_out = [rk(ACTION_SAMPLE_KEY)] + ([rk(TACTILE_SAMPLE_KEY)] if c.tactile_expert else [])
-    head = _SampleHead(sampler, obs_specs, check_finite=check_finite)
-    modules = [*pre, RequireKeys(obs_specs),
-               TensorDictModule(head, in_keys=obs_keys, out_keys=sample_out)]
-    if embodiment is not None:
-        modules.append(TensorDictModule(_NativeAction(embodiment), in_keys=[sample_out[0]],
-                                        out_keys=[native_action_key]))
-    return TTPPolicy(*modules, velocity_module=velocity_module, model=model, config=config)

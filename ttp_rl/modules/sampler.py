@@ -2,7 +2,7 @@
 
 :func:`euler_integrate` is the integration loop (exact for a constant velocity);
 :class:`FlowSampler` runs it jointly for the action chunk and the tactile chunk of a
-:class:`~ttp_rl.modules.model.TTPModel`:
+:class:`~ttp_rl.modules.TTPPolicy`, over the policy's own components:
 
 - ``use_cache=True`` (default, openpi's schedule): the query is encoded once and its per-layer
   keys/values are reused; each step runs only the answer tokens.
@@ -21,14 +21,13 @@ sliced Wasserstein distance are drawn once per chunk and kept for all steps.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import torch
-from torch import nn
 
-from ttp_rl.modules.model import Observation, TTPModel
+from ttp_rl.keys import STATE_KEY, TACTILE_AVAILABLE_KEY, TACTILE_HISTORY_KEY
 from ttp_rl.modules.mpg import random_directions
-from ttp_rl.objectives.flow_matching import tactile_from_flow
+from ttp_rl.spaces.tactile_flow import tactile_from_flow
 
 __all__ = ["euler_integrate", "FlowSampler"]
 
@@ -58,45 +57,39 @@ def euler_integrate(velocity_fn: Callable[[State, float, int], State], x0: State
     return x
 
 
-class FlowSampler(nn.Module):
-    """Sample an action chunk and a tactile chunk from a :class:`TTPModel`.
+class FlowSampler:
+    """Sample an action chunk and a tactile chunk from a :class:`~ttp_rl.modules.TTPPolicy`'s
+    components (``policy.sampler``).
 
     Keyword Args:
-        model: the velocity model. num_steps: Euler steps ``N``. use_cache: see module docstring.
+        policy: the policy whose components run: its encoders and understanding expert once per
+            chunk (:meth:`TTPPolicy.encode`), its experts (and gate) every step.
+        num_steps: Euler steps ``N``. use_cache: see module docstring.
         chunk, action_dim, num_hands, num_taxels: output shapes.
-        compiled: ``torch.compile`` the query encoder and the per-step velocity (see the module
+        compiled: ``torch.compile`` the query encoding and the per-step velocity (see the module
             docstring).
 
-    Forward args: the :class:`Observation` fields (flat batch ``B``), then optional ``noise_act
-    [B, K, 200]`` and ``noise_tac [B, K, hands, 351]`` (drawn if omitted).
-
-    Returns:
-        ``action [B, K, 200]`` (unified, normalised space) and ``tactile [B, K, hands, 351]`` in
-        tactile data units (mapped back from flow space, not clipped; ``None`` without tactile
-        expert).
+    :meth:`sample` takes a mapping of the observation keys (flat batch ``B``) and returns
+    ``action [B, K, 200]`` (unified, normalised space) and ``tactile [B, K, hands, 351]`` in
+    tactile data units (mapped back from flow space, not clipped; ``None`` without tactile
+    expert).
     """
 
-    def __init__(self, *, model: TTPModel, num_steps: int, use_cache: bool = True, chunk: int,
+    def __init__(self, *, policy, num_steps: int, use_cache: bool = True, chunk: int,
                  action_dim: int, num_hands: int, num_taxels: int,
                  compiled: bool = False) -> None:
-        super().__init__()
-        self.model = model
+        self.policy = policy
         self.num_steps, self.use_cache = num_steps, use_cache
         self.compiled = compiled
         self._compiled: dict[str, Callable] = {}
         self.chunk, self.action_dim = chunk, action_dim
         self.num_hands, self.num_taxels = num_hands, num_taxels
 
-    def forward(self, images, tokens, tokens_mask, state, state_mask, tactile_history,
-                history_is_pad, tactile_available, noise_act: torch.Tensor | None = None,
-                noise_tac: torch.Tensor | None = None):
-        obs = Observation(images, tokens, tokens_mask, state, state_mask, tactile_history,
-                          history_is_pad, tactile_available)
-        return self.sample(obs, noise_act=noise_act, noise_tac=noise_tac)
-
     def _fn(self, name: str) -> Callable:
-        """The model's ``encode_query`` / ``velocity`` / ``velocity_packed``, compiled if asked."""
-        fn = getattr(self.model, name)
+        """The policy's ``encode`` / ``query`` or its experts' ``velocity`` / ``velocity_packed``,
+        compiled if asked."""
+        owner = self.policy.experts if name.startswith("velocity") else self.policy
+        fn = getattr(owner, name)
         if not self.compiled:
             return fn
         if name not in self._compiled:
@@ -105,50 +98,67 @@ class FlowSampler(nn.Module):
             self._compiled[name] = torch.compile(fn, dynamic=False, options={"cpp_wrapper": True})
         return self._compiled[name]
 
-    def sample(self, obs: Observation, *, noise_act: torch.Tensor | None = None,
+    def sample(self, values: Mapping, *, noise_act: torch.Tensor | None = None,
                noise_tac: torch.Tensor | None = None, use_cache: bool | None = None,
                num_steps: int | None = None):
-        """Like :meth:`forward` with an :class:`Observation`; ``use_cache`` / ``num_steps``
-        override the module's settings for this call."""
-        model = self.model
+        """Sample from ``values`` (the observation keys, flat batch ``B``); ``noise_act
+        [B, K, 200]`` / ``noise_tac [B, K, hands, 351]`` are drawn if omitted; ``use_cache`` /
+        ``num_steps`` override the sampler's settings for this call."""
+        experts = self.policy.experts
         use_cache = self.use_cache if use_cache is None else use_cache
         num_steps = self.num_steps if num_steps is None else num_steps
-        b = obs.state.shape[0]
-        dtype, device = obs.state.dtype, obs.state.device
+        state = values[STATE_KEY]
+        b, dtype, device = state.shape[0], state.dtype, state.device
+        tactile = experts.tactile is not None
         if noise_act is None:
             noise_act = torch.randn(b, self.chunk, self.action_dim, dtype=dtype, device=device)
-        if model.tactile_expert and noise_tac is None:
+        if tactile and noise_tac is None:
             noise_tac = torch.randn(b, self.chunk, self.num_hands, self.num_taxels, dtype=dtype,
                                     device=device)
-        if not model.tactile_expert:
+        if not tactile:
             noise_tac = None
         directions = None
-        if model.mpg:
-            gate = model.experts.mpg
+        gate = getattr(experts.gate, "module", None)
+        if hasattr(gate, "num_projections"):  # fixed for the whole chunk
             directions = random_directions(gate.num_projections, gate.dim, device=device, dtype=dtype)
-        # in-place KV buffers when no autograd graph is being recorded, else plain concatenation
-        ctx = None
-        if use_cache:
-            ctx = self._fn("encode_query")(obs, reserve=not torch.is_grad_enabled())
+        weights = experts.stacked_weights()
+        available = values[TACTILE_AVAILABLE_KEY] if tactile else None
+        packed = not use_cache and getattr(self.policy.understanding.module, "supports_packed",
+                                           False)
+        if packed:
+            tokens, mask = self._fn("query")(values)
+            velocity_fn = self._fn("velocity_packed")
+
+            def field(**kw):
+                return velocity_fn(tokens, mask, self.policy.understanding.module.blocks, **kw)
+        else:
+            # cached: the query once, in-place KV buffers when no autograd graph is recorded;
+            # uncached without a packed schedule (InternVL): the query re-encoded every step
+            ctx = self._fn("encode")(values) if use_cache else None
+            if use_cache and not torch.is_grad_enabled():
+                ctx = experts.reserve(ctx)
+            velocity_fn = self._fn("velocity")
+
+            def field(**kw):
+                return velocity_fn(ctx if use_cache else self._fn("encode")(values), **kw)
+
         anchors: list = [noise_act, noise_tac]
-        velocity_fn = self._fn("velocity" if use_cache else "velocity_packed")
 
         def velocity(x, t, step):
             tau = torch.full((b,), t, dtype=dtype, device=device)
-            kwargs = dict(anchor_act=anchors[0], anchor_tac=anchors[1], directions=directions)
-            if use_cache:
-                v_act, v_tac, _ = velocity_fn(ctx, x[0], tau, x[1], tau, obs.tactile_available,
-                                              **kwargs)
-            else:
-                v_act, v_tac, _ = velocity_fn(obs, x[0], tau, x[1], tau, **kwargs)
+            v_act, v_tac, _ = field(x_act=x[0], tau_act=tau, x_tac=x[1], tau_tac=tau,
+                                    tactile_available=available, anchor_act=anchors[0],
+                                    anchor_tac=anchors[1], directions=directions,
+                                    weights=weights)
             # the next step's MPG anchors: this step's clean estimate x1_hat = x_t + (1 - t) v
             anchors[0] = x[0] + (1.0 - t) * v_act
             if v_tac is not None:
                 anchors[1] = x[1] + (1.0 - t) * v_tac
             return [v_act, v_tac]
 
-        action, tactile = euler_integrate(velocity, [noise_act, noise_tac], num_steps)
-        if tactile is None:
+        action, tac = euler_integrate(velocity, [noise_act, noise_tac], num_steps)
+        if tac is None:
             return action, None
-        ref = obs.tactile_history[:, -1] if model.tactile_residual else None  # o_t [B, hands, 351]
-        return action, tactile_from_flow(tactile, ref)
+        residual = experts.tactile_residual
+        ref = values[TACTILE_HISTORY_KEY][:, -1] if residual else None  # o_t [B, hands, 351]
+        return action, tactile_from_flow(tac, ref)

@@ -6,7 +6,7 @@ so that the same weights serve three schedules:
 
 - the query stream alone (:class:`TransformerBlock.forward`), returning its keys/values, which the
   sampler caches once per chunk;
-- the answer stream over cached query keys/values (:class:`ExpertBlock.forward`);
+- the answer stream over cached query keys/values (:class:`JointAttention`);
 - one packed sequence ``[S_Q; S_A]`` under a block mask (:func:`packed_attention`), the way
   Being-H0.5 runs every denoising step.
 
@@ -24,8 +24,8 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = [
-    "ExpertLinear", "TransformerBlock", "ExpertBlock", "attention", "attention_bias",
-    "packed_attention", "packed_mask",
+    "EXPERT_WEIGHTS", "ExpertLayer", "JointAttention", "TransformerBlock", "attention",
+    "attention_bias", "expert_linear", "init_expert_weight", "packed_attention", "packed_mask",
 ]
 
 
@@ -130,62 +130,74 @@ class TransformerBlock(nn.Module):
         return self.finish(x, attention(q, k, v, key_mask)), (k, v)
 
 
-class ExpertLinear(nn.Module):
-    """``E`` independent linear maps: ``[E, B, K, in] -> [E, B, K, out]`` in one ``bmm``."""
-
-    def __init__(self, num_experts: int, d_in: int, d_out: int) -> None:
-        super().__init__()
-        self.weight = nn.Parameter(torch.empty(num_experts, d_in, d_out))
-        bound = 1.0 / math.sqrt(d_in)
-        nn.init.uniform_(self.weight, -bound, bound)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        e, b, k, d = x.shape
-        y = torch.bmm(x.reshape(e, b * k, d), self.weight)  # [E, B K, out]
-        return y.view(e, b, k, -1)
+#: An expert layer's weights, in ``x @ W`` layout: QKV, attention output, SwiGLU gate+up, down.
+EXPERT_WEIGHTS = ("qkv", "out", "gate_up", "down")
 
 
-class ExpertRMSNorm(nn.Module):
-    """RMSNorm with one gain per expert, on ``[E, B, K, W]``."""
-
-    def __init__(self, num_experts: int, width: int, eps: float = 1e-6) -> None:
-        super().__init__()
-        self.weight = nn.Parameter(torch.ones(num_experts, 1, 1, width))
-        self.eps = eps
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.rms_norm(x, (x.shape[-1],), eps=self.eps) * self.weight
+def init_expert_weight(weight: torch.Tensor) -> None:
+    """``U(-1/sqrt(fan_in), 1/sqrt(fan_in))`` for an ``[in, out]`` (or stacked ``[E, in, out]``)
+    weight, as ``nn.Linear`` draws its weight's scale."""
+    bound = 1.0 / math.sqrt(weight.shape[-2])
+    nn.init.uniform_(weight, -bound, bound)
 
 
-class ExpertBlock(nn.Module):
-    """One Mixture-of-Transformers layer of the answer stream.
+class ExpertLayer(nn.Module):
+    """One expert's weights in one Mixture-of-Transformers layer (no biases; ``x @ W`` layout).
 
-    Each of the ``E`` experts (action, tactile) has its own QKV/output projections and SwiGLU
-    (its pre-norms are gain-free RMSNorms: a per-expert gain would be absorbed by the projection
-    that follows, and dropping it saves two ops per layer and denoising step); all answer tokens attend jointly to the query's keys/values of the same layer and to
-    the answer's own keys/values. The query never attends to the answer.
+    Its pre-norms are gain-free RMSNorms: a per-expert gain would be absorbed by the projection
+    that follows, and dropping it saves two ops per layer and denoising step. The layer's
+    computation is :class:`JointAttention`'s, over all experts' weights stacked.
 
     Args:
-        num_experts: ``E``. width: ``W_e``. heads / kv_heads / head_dim: must equal the query
-            stream's ``H_kv`` and ``D`` (the attention is shared); ``heads`` may differ.
-        mlp_hidden: SwiGLU hidden size.
+        width: ``W_e``. heads / kv_heads / head_dim: attention shape (``H_kv`` and ``D`` must
+            equal the understanding expert's). mlp_hidden: SwiGLU size.
+
+    Keyword Args:
+        init: draw the weights (``False``: left uninitialised for a builder that draws several
+            experts' weights in its own order, see :func:`ttp_rl.modules.policy.build_components`).
     """
 
-    def __init__(self, num_experts: int, width: int, heads: int, kv_heads: int, head_dim: int,
-                 mlp_hidden: int) -> None:
+    def __init__(self, width: int, heads: int, kv_heads: int, head_dim: int, mlp_hidden: int,
+                 *, init: bool = True) -> None:
         super().__init__()
-        self.heads, self.kv_heads, self.head_dim = heads, kv_heads, head_dim
-        e = num_experts
-        self.qkv_proj = ExpertLinear(e, width, (heads + 2 * kv_heads) * head_dim)
-        self.out_proj = ExpertLinear(e, heads * head_dim, width)
-        self.gate_up = ExpertLinear(e, width, 2 * mlp_hidden)
-        self.down = ExpertLinear(e, mlp_hidden, width)
+        self.qkv = nn.Parameter(torch.empty(width, (heads + 2 * kv_heads) * head_dim))
+        self.out = nn.Parameter(torch.empty(heads * head_dim, width))
+        self.gate_up = nn.Parameter(torch.empty(width, 2 * mlp_hidden))
+        self.down = nn.Parameter(torch.empty(mlp_hidden, width))
+        if init:
+            for name in EXPERT_WEIGHTS:
+                init_expert_weight(getattr(self, name))
 
-    def _project(self, x: torch.Tensor):
+
+def expert_linear(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``E`` independent linear maps in one ``bmm``: ``x [E, B, K, in] @ weight [E, in, out]`` ->
+    ``[E, B, K, out]``."""
+    e, b, k, d = x.shape
+    return torch.bmm(x.reshape(e, b * k, d), weight).view(e, b, k, -1)  # [E, B K, out] -> ...
+
+
+class JointAttention:
+    """The computation of one Mixture-of-Transformers layer of the answer stream.
+
+    Each of the ``E`` experts (action, tactile) has its own QKV / output projections and SwiGLU
+    (:class:`ExpertLayer`, stacked ``[E, ...]`` by the caller, see
+    :meth:`ttp_rl.modules.mot.MixtureOfTransformers.stacked_weights`); all answer tokens attend
+    jointly to the query's keys/values of the same layer and to the answer's own keys/values. The
+    query never attends to the answer. Holds shapes only, no weights.
+
+    Args:
+        heads / kv_heads / head_dim: ``heads`` may differ from the query stream's; ``H_kv`` and
+            ``D`` must equal it (the attention is shared).
+    """
+
+    def __init__(self, heads: int, kv_heads: int, head_dim: int) -> None:
+        self.heads, self.kv_heads, self.head_dim = heads, kv_heads, head_dim
+
+    def _project(self, x: torch.Tensor, w_qkv: torch.Tensor):
         """``x [E, B, K, W_e]`` -> per-expert ``q [E, B, K, H, D]``, ``k, v [E, B, K, H_kv, D]``
         (views of one projection)."""
         e, b, n, _ = x.shape
-        qkv = self.qkv_proj(F.rms_norm(x, (x.shape[-1],), eps=1e-6))  # [E, B, K, (H + 2 H_kv) D]
+        qkv = expert_linear(F.rms_norm(x, (x.shape[-1],), eps=1e-6), w_qkv)  # [E, B, K, (H + 2 H_kv) D]
         hd = self.head_dim
         q, k, v = qkv.split([self.heads * hd, self.kv_heads * hd, self.kv_heads * hd], -1)
         return (q.view(e, b, n, self.heads, hd), k.view(e, b, n, self.kv_heads, hd),
@@ -197,41 +209,44 @@ class ExpertBlock(nn.Module):
         e, b, n, h, d = t.shape
         return t.permute(1, 3, 0, 2, 4).reshape(b, h, e * n, d)
 
-    def qkv(self, x: torch.Tensor):
+    def qkv(self, x: torch.Tensor, weights: tuple[torch.Tensor, ...]):
         """``x [E, B, K, W_e]`` -> ``q [B, H, E K, D]``, ``k, v [B, H_kv, E K, D]``."""
-        return tuple(self._merge(t) for t in self._project(x))
+        return tuple(self._merge(t) for t in self._project(x, weights[0]))
 
-    def finish(self, x: torch.Tensor, attn: torch.Tensor) -> torch.Tensor:
+    def finish(self, x: torch.Tensor, attn: torch.Tensor,
+               weights: tuple[torch.Tensor, ...]) -> torch.Tensor:
         """Residual update from ``attn [B, H, E K, D]``; returns ``[E, B, K, W_e]``."""
+        _, w_out, w_gate_up, w_down = weights
         e, b, k, _ = x.shape
         attn = attn.view(b, self.heads, e, k, self.head_dim).permute(2, 0, 3, 1, 4)  # [E, B, K, H, D]
-        x = x + self.out_proj(attn.reshape(e, b, k, self.heads * self.head_dim))
-        gate, up = self.gate_up(F.rms_norm(x, (x.shape[-1],), eps=1e-6)).chunk(2, dim=-1)
-        return x + self.down(F.silu(gate) * up)
+        x = x + expert_linear(attn.reshape(e, b, k, self.heads * self.head_dim), w_out)
+        gate, up = expert_linear(F.rms_norm(x, (x.shape[-1],), eps=1e-6), w_gate_up).chunk(2, -1)
+        return x + expert_linear(F.silu(gate) * up, w_down)
 
-    def forward(self, x: torch.Tensor, ctx_k: torch.Tensor, ctx_v: torch.Tensor,
-                key_mask: torch.Tensor, *, write_at: int | None = None) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, weights: tuple[torch.Tensor, ...], ctx_k: torch.Tensor,
+                 ctx_v: torch.Tensor, key_mask: torch.Tensor, *,
+                 write_at: int | None = None) -> torch.Tensor:
         """Answer tokens ``x [E, B, K, W_e]`` over cached ``ctx_k, ctx_v [B, H_kv, N_q, D]``.
 
+        ``weights``: this layer's :data:`EXPERT_WEIGHTS`, stacked ``[E, in, out]``.
         ``key_mask`` bool ``[B, N_q + E K]``: the keys that may be attended (query keys, then
-        answer keys; padding False), e.g. ``torch.cat([query_mask, answer_mask], 1)``, or its
-        :func:`attention_bias`, built once per forward rather than per layer.
-        ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers ``[B, H_kv, N_q + E K, D]`` and the
-        answer's keys/values are written into their tail in place (inference only) instead of
-        being concatenated.
+        answer keys; padding False), or its :func:`attention_bias`, built once per forward
+        rather than per layer. ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers
+        ``[B, H_kv, N_q + E K, D]`` and the answer's keys/values are written into their tail in
+        place (inference only) instead of being concatenated.
         """
         if write_at is None:
-            q, k, v = self.qkv(x)
+            q, k, v = self.qkv(x, weights)
             k = torch.cat([ctx_k, k], dim=2)  # [B, H_kv, N_q + E K, D]
             v = torch.cat([ctx_v, v], dim=2)
         else:  # the answer's keys/values go straight into the buffers' tail: one copy each
-            q, k, v = self._project(x)  # [E, B, K, h, D]
+            q, k, v = self._project(x, weights[0])  # [E, B, K, h, D]
             e, b, n = k.shape[:3]
             for new_kv, buf in ((k, ctx_k), (v, ctx_v)):  # [B, H_kv, E, K, D] views of the tail
                 buf[:, :, write_at:].view(b, self.kv_heads, e, n, self.head_dim).copy_(
                     new_kv.permute(1, 3, 0, 2, 4))
             q, k, v = self._merge(q), ctx_k, ctx_v
-        return self.finish(x, attention(q, k, v, key_mask))
+        return self.finish(x, attention(q, k, v, key_mask), weights)
 
 
 def packed_mask(query_mask: torch.Tensor, answer_mask: torch.Tensor) -> torch.Tensor:
@@ -246,26 +261,28 @@ def packed_mask(query_mask: torch.Tensor, answer_mask: torch.Tensor) -> torch.Te
     return keys[:, None, :] & block[None]  # [B, N, N]
 
 
-def packed_attention(query_block: TransformerBlock, expert_block: ExpertBlock,
-                     xq: torch.Tensor, xa: torch.Tensor, mask: torch.Tensor):
+def packed_attention(query_block: TransformerBlock, joint: JointAttention,
+                     weights: tuple[torch.Tensor, ...], xq: torch.Tensor, xa: torch.Tensor,
+                     mask: torch.Tensor):
     """One layer over the packed sequence ``[S_Q; S_A]`` with a block mask (Being-H0.5's schedule).
 
     Mathematically identical to :meth:`TransformerBlock.forward` followed by
-    :meth:`ExpertBlock.forward`; it recomputes the query and computes (then masks) the
+    :meth:`JointAttention.__call__`; it recomputes the query and computes (then masks) the
     query-to-answer block.
 
     Args:
-        xq: ``[B, N_q, W]``; xa: ``[E, B, K, W_e]``; mask: ``[B, N, N]`` from :func:`packed_mask`
-            (bool, or its :func:`attention_bias`).
+        query_block: the understanding expert's layer. joint, weights: the experts' layer and its
+            stacked weights. xq: ``[B, N_q, W]``; xa: ``[E, B, K, W_e]``; mask: ``[B, N, N]`` from
+            :func:`packed_mask` (bool, or its :func:`attention_bias`).
 
     Returns:
         The updated ``(xq, xa)``.
     """
     qq, kq, vq = query_block.qkv(xq)
-    qa, ka, va = expert_block.qkv(xa)
+    qa, ka, va = joint.qkv(xa, weights)
     nq = xq.shape[1]
     q = torch.cat([qq, qa], dim=2)  # [B, H, N_q + E K, D]
     k = torch.cat([kq, ka], dim=2)
     v = torch.cat([vq, va], dim=2)
     out = attention(q, k, v, mask)
-    return query_block.finish(xq, out[:, :, :nq]), expert_block.finish(xa, out[:, :, nq:])
+    return query_block.finish(xq, out[:, :, :nq]), joint.finish(xa, out[:, :, nq:], weights)

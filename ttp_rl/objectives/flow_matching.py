@@ -16,9 +16,9 @@ tactile flow runs on the change from the last observed reading ``o_t`` (the tact
 newest frame), ``x1 = 2 (O^+ - o_t)``, the way openpi's DeltaActions makes action chunks relative
 to the state. The paper's ``x1`` is the future readings themselves (``tactile_residual=False``).
 Touch mostly persists over a chunk, and in the residual space "no change" is the all-zeros
-chunk, which the velocity heads' skip alone can produce (:meth:`~ttp_rl.modules.experts.
-TTPExperts.decode`); the experts then only learn the changes. In the absolute space every
-persisting taxel has to be carried through the tactile expert's tokens.
+chunk, which the velocity heads' skip alone can produce (:mod:`ttp_rl.modules.experts`); the
+experts then only learn the changes. In the absolute space every persisting taxel has to be
+carried through the tactile expert's tokens.
 """
 
 from __future__ import annotations
@@ -48,24 +48,9 @@ from ttp_rl.keys import (
     TACTILE_NOISY_KEY,
     TACTILE_VELOCITY_KEY,
 )
+from ttp_rl.spaces.tactile_flow import tactile_from_flow, tactile_to_flow
 
 __all__ = ["FlowMatchingLoss", "sample_flow_time", "tactile_to_flow", "tactile_from_flow"]
-
-
-def tactile_to_flow(x: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
-    """Tactile data in [0, 1] -> flow space: ``2 x - 1`` in [-1, 1], or with ``reference`` (the
-    last reading ``[*B, hands, 351]``, broadcast over the chunk ``x [*B, K, hands, 351]``) the
-    residual ``2 (x - reference)`` in [-2, 2]."""
-    if reference is None:
-        return x * 2.0 - 1.0
-    return (x - reference.unsqueeze(-3)) * 2.0  # [*B, K, hands, 351]
-
-
-def tactile_from_flow(y: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
-    """Flow space -> tactile data units (inverse of :func:`tactile_to_flow`, not clipped)."""
-    if reference is None:
-        return (y + 1.0) * 0.5
-    return reference.unsqueeze(-3) + y * 0.5  # [*B, K, hands, 351]
 
 
 def sample_flow_time(shape, *, distribution: Literal["beta", "uniform"] = "beta", device=None,

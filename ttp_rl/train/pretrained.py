@@ -9,8 +9,10 @@ the checkpoint's weights into a post-training policy by name and shape:
   error names the differing ones;
 - the chunk / history positional embeddings (``*.pos`` ``[1, K, W]``) are adapted: the first
   ``min(K_old, K_new)`` positions are kept, the rest keep their fresh initialisation;
-- for the tactile-blind variant the experts' stacked parameters ``[E=2, ...]`` keep their action
-  slice ``e = 0`` (the tactile expert and MPG are dropped).
+- for the tactile-blind variant the tactile expert's weights (``experts.tactile.*``) and MPG's
+  tactile anchor projection have no place and are dropped;
+- checkpoints written before the model was split into components are renamed first
+  (:func:`ttp_rl.modules.legacy.upgrade_state_dict`).
 
 Every adapted, dropped or missing parameter is logged and returned. Weights are read with
 safetensors (:func:`ttp_rl.train.checkpoint.load_checkpoint`): nothing is unpickled.
@@ -91,9 +93,15 @@ def load_pretrained(policy: torch.nn.Module, checkpoint: str | os.PathLike, *, c
         pretty = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in diff.items())
         raise ValueError(f"{ck.path}: the pre-training model's architecture differs ({pretty}); "
                          "set model.* to the checkpoint's values or use init=none")
+    from ttp_rl.modules.legacy import is_legacy_state_dict, upgrade_state_dict
+
+    weights = ck.model
+    if is_legacy_state_dict(weights):
+        logger.info("init: %s predates the model's components; its tensors are renamed", ck.path)
+        weights = upgrade_state_dict(weights)
     own = policy.state_dict()
     state, adapted, dropped = {}, [], []
-    for name, value in ck.model.items():
+    for name, value in weights.items():
         if name not in own:
             dropped.append(name)
             continue
@@ -108,11 +116,6 @@ def load_pretrained(policy: torch.nn.Module, checkpoint: str | os.PathLike, *, c
             rest = target.shape[1] - keep
             adapted.append(f"{name}: {list(value.shape)} -> {list(target.shape)}, first {keep} "
                            f"positions kept" + (f", {rest} re-initialised" if rest else ""))
-        elif (".experts." in name and value.shape[0] == 2 and target.shape[0] == 1
-              and value.shape[1:] == target.shape[1:]):
-            state[name] = value[:1].clone()  # stacked experts [E, ...]: e = 0 is the action one
-            adapted.append(f"{name}: {list(value.shape)} -> {list(target.shape)}, the action "
-                           "expert kept, the tactile expert dropped")
         else:
             raise ValueError(f"{ck.path}: parameter {name!r} is {list(value.shape)} in the "
                              f"checkpoint but {list(target.shape)} here; only positional "

@@ -161,6 +161,14 @@ def train(
         saved = ck.state.get("extra_state", {})
         if check_compatible is not None:
             check_compatible(saved)
+        from ttp_rl.modules.legacy import is_legacy_state_dict
+
+        if is_legacy_state_dict(ck.model):
+            raise RuntimeError(
+                f"{ck.path}: written before the model was split into components; its optimizer "
+                "state cannot follow the new parameters, so the run cannot be resumed. Start a "
+                "new run from its weights instead (posttrain init=<run dir>, or "
+                "ttp_rl.modules.legacy.upgrade_state_dict)")
         try:
             model.load_state_dict(ck.model)
         except RuntimeError as e:
