@@ -226,8 +226,11 @@ class MixtureOfTransformers(TensorDictModuleBase):
                 raise ValueError(f"the KV cache reserves {ctx.reserved} answer slots, the answer "
                                  f"has {amask.shape[1]} tokens")
             write_at = ctx.mask.shape[1]
-        for i in range(self.depth):  # ctx.keys[:, i]: layer i's keys [B, H_kv, N, D]
-            xa = self.joint(xa, weights[i], ctx.keys[:, i], ctx.values[:, i], key_bias,
+        # layer i's keys / values [B, H_kv, N, D]: views; unbind's backward is one stack, where
+        # each of 2 x depth slices would scatter its gradient into a zero tensor of all layers
+        layer_keys, layer_values = ctx.keys.unbind(1), ctx.values.unbind(1)
+        for i in range(self.depth):
+            xa = self.joint(xa, weights[i], layer_keys[i], layer_values[i], key_bias,
                             write_at=write_at)
         return self._end(xa, amask, weights[-1][0], times, xs, [tau_act, tau_tac],
                          [anchor_act, anchor_tac], tactile_available, is_pad, directions)
