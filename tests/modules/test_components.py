@@ -169,7 +169,20 @@ def test_a_checkpoint_from_before_the_components_computes_what_it_did():
                      if k.startswith("input/")}, batch_size=[2])
     torch.manual_seed(5)  # MPG's random directions, drawn as when the asset was written
     with torch.no_grad():
-        out = policy.velocity_module(td)
+        out = policy.velocity_module(td.clone())
     for k, v in tensors.items():
         if k.startswith("output/"):
-            torch.testing.assert_close(out.get(tuple(k.split("/")[1:])), v, rtol=0, atol=0)
+            # float tolerance: exact on the CPU that wrote the asset with its thread count;
+            # other CPUs' and thread counts' kernels reduce in other orders
+            torch.testing.assert_close(out.get(tuple(k.split("/")[1:])), v)
+    # and the gradients of the stacked expert weights, now each expert's own (a training
+    # forward: on a CPU with autograd on, attention takes its explicit path)
+    torch.manual_seed(5)
+    out = policy.velocity_module(td.clone())
+    sum((out.get(k) ** 2).sum() for k in policy.velocity_module.out_keys).backward()
+    grads = upgrade_state_dict({k[len("grad/"):]: v for k, v in tensors.items()
+                                if k.startswith("grad/")})
+    params = dict(policy.named_parameters())
+    assert len(grads) == 4 * 2 + 2  # one layer's 4 weights and the norm, of 2 experts
+    for name, g in grads.items():
+        torch.testing.assert_close(params[name].grad, g)

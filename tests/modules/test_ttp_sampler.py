@@ -102,7 +102,7 @@ def test_tactile_head_clamps_at_one_over_n(micro_factory):
     cfg = micro_factory(num_denoise_steps=4)
     torch.manual_seed(0)
     policy = make_ttp_policy(cfg, tokenize=False)
-    tactile = policy.components["tactile_expert"]
+    tactile = policy.experts.tactile
     assert tactile.min_remaining == 0.25
     torch.nn.init.normal_(tactile.head.weight, std=0.1)  # a non-trivial x1_hat
     seen = []

@@ -236,23 +236,26 @@ class MixtureOfTransformers(TensorDictModuleBase):
                          [anchor_act, anchor_tac], tactile_available, is_pad, directions)
 
     def velocity_packed(self, query_tokens: torch.Tensor, query_mask: torch.Tensor,
-                        blocks: nn.ModuleList, **kwargs):
-        """Same as :meth:`velocity` computed as one packed sequence ``[S_Q; S_A]`` per layer
+                        blocks: nn.ModuleList, *, x_act: torch.Tensor, tau_act: torch.Tensor,
+                        x_tac: torch.Tensor | None = None, tau_tac: torch.Tensor | None = None,
+                        tactile_available: torch.Tensor | None = None,
+                        is_pad: torch.Tensor | None = None,
+                        anchor_act: torch.Tensor | None = None,
+                        anchor_tac: torch.Tensor | None = None,
+                        directions: torch.Tensor | None = None, weights: list | None = None):
+        """Same as :meth:`velocity`, computed as one packed sequence ``[S_Q; S_A]`` per layer
         (Being-H0.5's schedule): ``query_tokens [B, N_q, W]`` / ``query_mask [B, N_q]`` are the
-        understanding expert's input, ``blocks`` its layers. Keyword arguments as :meth:`velocity`."""
-        weights = kwargs.pop("weights", None)
+        understanding expert's input, ``blocks`` its layers; keyword arguments as
+        :meth:`velocity`."""
         weights = self.stacked_weights() if weights is None else weights
-        is_pad, available = kwargs.get("is_pad"), kwargs.get("tactile_available")
-        times, xs, xa, amask = self._begin(kwargs["x_act"], kwargs["tau_act"], kwargs.get("x_tac"),
-                                           kwargs.get("tau_tac"), available, is_pad)
+        times, xs, xa, amask = self._begin(x_act, tau_act, x_tac, tau_tac, tactile_available,
+                                           is_pad)
         mask = attention_bias(packed_mask(query_mask, amask), query_tokens.dtype)  # [B, N, N]
         xq = query_tokens
         for i, qblock in enumerate(blocks):
             xq, xa = packed_attention(qblock, self.joint, weights[i], xq, xa, mask)
-        return self._end(xa, amask, weights[-1][0], times, xs,
-                         [kwargs["tau_act"], kwargs.get("tau_tac")],
-                         [kwargs.get("anchor_act"), kwargs.get("anchor_tac")], available, is_pad,
-                         kwargs.get("directions"))
+        return self._end(xa, amask, weights[-1][0], times, xs, [tau_act, tau_tac],
+                         [anchor_act, anchor_tac], tactile_available, is_pad, directions)
 
     def reserve(self, ctx: QueryContext) -> QueryContext:
         """KV-cache buffers ``[B, depth, H_kv, N_q + E K, D]`` holding ``ctx`` with room for the

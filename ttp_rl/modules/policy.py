@@ -136,7 +136,7 @@ class _Edge:
         vals = [td.get(s.key) for s in self.specs]
         batch = check_inputs(self.specs, vals, check_finite=self.check_finite)
         return {k: v.reshape(-1, *v.shape[len(batch):])  # [B, *tail]
-                for k, v, s in zip(self.inner, vals, self.specs)}, batch
+                for k, v in zip(self.inner, vals)}, batch
 
 
 class _VelocityModule(TensorDictModuleBase):
