@@ -10,7 +10,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 from torch import nn
 
 from ttp_rl import keys
-from ttp_rl.modules import ENCODER_NAMES, make_fake_batch, make_ttp_policy
+from ttp_rl.modules import ENCODER_NAMES, TTPConfig, make_fake_batch, make_ttp_policy
 from ttp_rl.modules.legacy import is_legacy_state_dict, upgrade_state_dict
 from ttp_rl.objectives import FlowMatchingLoss
 
@@ -155,12 +155,11 @@ def test_a_checkpoint_from_before_the_components_computes_what_it_did():
     layers stacked ``[2, ...]``), with inputs and the velocities that model computed, kept as a
     test asset (written once with ttp_rl at 6ca6a57): upgraded and loaded, today's policy
     computes the same velocities."""
-    from conftest import micro_config
-
     tensors = load_file(ASSETS / "legacy_micro.safetensors")
     legacy = {k[len("legacy/"):]: v for k, v in tensors.items() if k.startswith("legacy/")}
     assert is_legacy_state_dict(legacy)
-    cfg = micro_config(depth=1, image_size=8, patch_size=8, history=2, max_text_len=8)
+    cfg = TTPConfig.tiny(width=32, expert_width=16, depth=1, heads=2, image_size=8, patch_size=8,
+                         chunk=4, history=2, max_text_len=8, mpg_projections=8)
     policy = make_ttp_policy(cfg, tokenize=False)
     state = upgrade_state_dict(legacy)
     assert set(state) == set(policy.state_dict())
@@ -186,3 +185,33 @@ def test_a_checkpoint_from_before_the_components_computes_what_it_did():
     assert len(grads) == 4 * 2 + 2  # one layer's 4 weights and the norm, of 2 experts
     for name, g in grads.items():
         torch.testing.assert_close(params[name].grad, g)
+
+
+def test_sampling_sees_every_weight_update(micro):
+    """The experts' stacked weights, kept between chunks, follow every way a weight changes: a
+    fused optimizer step (which does not bump version counters), an in-place edit, a loaded
+    state dict and a cast."""
+    torch.manual_seed(0)
+    policy = make_ttp_policy(micro)
+    experts = policy.experts
+
+    def current():
+        with torch.no_grad():
+            kept = experts.stacked_weights()
+        fresh = experts._stack()
+        return all(torch.equal(a, b) for ka, kb in zip(kept, fresh) for a, b in zip(ka, kb))
+
+    assert current()
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-2, fused=True)
+    out = FlowMatchingLoss(policy)(make_fake_batch(micro, 2))
+    (out["loss_action"] + out["loss_tactile"]).backward()
+    opt.step()
+    assert current()
+    with torch.no_grad():
+        experts.tactile.layers[0].qkv.mul_(2.0)
+    assert current()
+    other = make_ttp_policy(micro)
+    policy.load_state_dict(other.state_dict())
+    assert current()
+    policy.to(torch.float64)
+    assert current() and experts.stacked_weights()[0][0].dtype == torch.float64

@@ -100,6 +100,8 @@ class MixtureOfTransformers(TensorDictModuleBase):
                              "every expert needs one layer per understanding layer")
         self.depth = depths.pop()
         self._stack_cache: tuple | None = None
+        for p in self._layer_params():  # a backward: an optimizer step may follow
+            p.register_post_accumulate_grad_hook(self._forget_stack)
         keys = [CONTEXT_KEYS_KEY, CONTEXT_VALUES_KEY, CONTEXT_MASK_KEY, ACTION_IS_PAD_KEY]
         for e in self.experts:
             keys += [e.noisy_key, e.flow_time_key]
@@ -133,16 +135,29 @@ class MixtureOfTransformers(TensorDictModuleBase):
 
     def stacked_weights(self) -> list[tuple[torch.Tensor, ...]]:
         """Per layer the :data:`EXPERT_WEIGHTS` of all experts stacked ``[E, in, out]``, then
-        ``(norm [E, 1, 1, W_e],)``. Under autograd stacked afresh (the gradient reaches every
-        expert's own weights); outside it kept until a weight is changed, moved or cast."""
+        ``(norm [E, 1, 1, W_e],)``.
+
+        Under autograd they are stacked afresh (the gradient reaches every expert's own
+        weights). Outside it the stack is kept (the sampler asks once per chunk; restacking
+        costs 1.7 ms of a 60 ms tiny bf16 chunk here) until a weight may have changed: a
+        gradient was accumulated into one (the step of a fused optimizer, which does not bump
+        the version counter, follows a backward), its version counter moved (any other in-place
+        change, ``load_state_dict``), or it was replaced, moved or cast.
+        """
         if torch.is_grad_enabled():
             return self._stack()
-        params = [p for e in self.experts for layer in e.layers for p in layer.parameters()]
-        params += [e.norm for e in self.experts]
-        key = tuple((id(p), p._version, p.data_ptr(), p.dtype) for p in params)
+        params = self._layer_params()
+        key = tuple((p._version, p.data_ptr(), p.dtype) for p in params)
         if self._stack_cache is None or self._stack_cache[0] != key:
             self._stack_cache = (key, self._stack())
         return self._stack_cache[1]
+
+    def _layer_params(self) -> list[nn.Parameter]:
+        params = [p for e in self.experts for layer in e.layers for p in layer.parameters()]
+        return params + [e.norm for e in self.experts]
+
+    def _forget_stack(self, _param=None) -> None:
+        self._stack_cache = None
 
     # -- one velocity evaluation -----------------------------------------------------------
     def _begin(self, x_act, tau_act, x_tac, tau_tac, available, is_pad):
