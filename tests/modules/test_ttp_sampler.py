@@ -140,7 +140,8 @@ def test_in_place_kv_buffers_match_concatenation(micro_factory):
     with torch.no_grad():
         ctx = policy.experts.reserve(policy.encode(obs))
     assert ctx.reserved == 2 * cfg.chunk
-    assert ctx.keys.shape[3] == ctx.mask.shape[1] + 2 * cfg.chunk  # [B, depth, H_kv, N, D]
+    assert len(ctx.keys) == cfg.depth  # one buffer [B, H_kv, N_q + E K, D] per layer
+    assert ctx.keys[0].shape[2] == ctx.mask.shape[1] + 2 * cfg.chunk
 
 
 @pytest.mark.slow

@@ -50,16 +50,17 @@ __all__ = ["QueryContext", "MixtureOfTransformers"]
 
 
 class QueryContext(NamedTuple):
-    """The encoded query: per-layer ``keys`` / ``values`` ``[B, depth, H_kv, N_q + reserved, D]``
-    and the key mask ``mask`` bool ``[B, N_q]`` (True on real tokens).
+    """The encoded query: per-layer ``keys`` / ``values`` ``[B, depth, H_kv, N_q, D]`` and the key
+    mask ``mask`` bool ``[B, N_q]`` (True on real tokens).
 
-    ``reserved > 0`` (:meth:`MixtureOfTransformers.reserve`): the key/value tensors are KV-cache
-    buffers whose last ``reserved`` slots each denoising step overwrites with the answer's own
-    keys/values, instead of concatenating (copying) the query's every step.
+    ``reserved > 0`` (:meth:`MixtureOfTransformers.reserve`): ``keys`` / ``values`` are tuples of
+    per-layer KV-cache buffers ``[B, H_kv, N_q + reserved, D]`` whose last ``reserved`` slots each
+    denoising step overwrites with the answer's own keys/values, instead of concatenating
+    (copying) the query's every step.
     """
 
-    keys: torch.Tensor
-    values: torch.Tensor
+    keys: torch.Tensor | tuple[torch.Tensor, ...]
+    values: torch.Tensor | tuple[torch.Tensor, ...]
     mask: torch.Tensor
     reserved: int = 0
 
@@ -241,9 +242,12 @@ class MixtureOfTransformers(TensorDictModuleBase):
                 raise ValueError(f"the KV cache reserves {ctx.reserved} answer slots, the answer "
                                  f"has {amask.shape[1]} tokens")
             write_at = ctx.mask.shape[1]
-        # layer i's keys / values [B, H_kv, N, D]: views; unbind's backward is one stack, where
-        # each of 2 x depth slices would scatter its gradient into a zero tensor of all layers
-        layer_keys, layer_values = ctx.keys.unbind(1), ctx.values.unbind(1)
+        # layer i's keys / values [B, H_kv, N, D]: the reserved per-layer buffers, or views of the
+        # stacked context (unbind's backward is one stack, where each of 2 x depth slices would
+        # scatter its gradient into a zero tensor of all layers)
+        layer_keys, layer_values = ctx.keys, ctx.values
+        if isinstance(layer_keys, torch.Tensor):
+            layer_keys, layer_values = layer_keys.unbind(1), layer_values.unbind(1)
         for i in range(self.depth):
             xa = self.joint(xa, weights[i], layer_keys[i], layer_values[i], key_bias,
                             write_at=write_at)
@@ -273,19 +277,25 @@ class MixtureOfTransformers(TensorDictModuleBase):
                          [anchor_act, anchor_tac], tactile_available, is_pad, directions)
 
     def reserve(self, ctx: QueryContext) -> QueryContext:
-        """KV-cache buffers ``[B, depth, H_kv, N_q + E K, D]`` holding ``ctx`` with room for the
-        answer's ``E K`` keys/values, which :meth:`velocity` then fills in place every step
-        (inference only: no autograd graph may be recorded)."""
+        """KV-cache buffers, one ``[B, H_kv, N_q + E K, D]`` per layer, holding ``ctx`` with room
+        for the answer's ``E K`` keys/values, which :meth:`velocity` then fills in place every step
+        (inference only: no autograd graph may be recorded). One buffer per layer, not one
+        stacked tensor: a compiled step that writes into views of one input copies all of it back.
+        """
         if torch.is_grad_enabled():
             raise RuntimeError("MixtureOfTransformers.reserve fills buffers in place: use it "
                                "under torch.no_grad() / torch.inference_mode()")
         n = self.num_experts * self.action.encoder.pos.shape[1]
         b, depth, h, nq, d = ctx.keys.shape
-        kbuf = ctx.keys.new_empty(b, depth, h, nq + n, d)
-        vbuf = ctx.values.new_empty(b, depth, h, nq + n, d)
-        kbuf[..., :nq, :].copy_(ctx.keys)
-        vbuf[..., :nq, :].copy_(ctx.values)
-        return QueryContext(kbuf, vbuf, ctx.mask, n)
+        bufs = []
+        for src in (ctx.keys, ctx.values):
+            layers = []
+            for i in range(depth):
+                buf = src.new_empty(b, h, nq + n, d)
+                buf[:, :, :nq].copy_(src[:, i])
+                layers.append(buf)
+            bufs.append(tuple(layers))
+        return QueryContext(bufs[0], bufs[1], ctx.mask, n)
 
     # -- the tensordict edge -----------------------------------------------------------------
     def velocity_values(self, values: Mapping) -> dict:
