@@ -27,7 +27,6 @@ other ``TensorDictModuleBase`` also works, run on a tensordict.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterable, MutableMapping
 
 import torch
@@ -79,8 +78,6 @@ from ttp_rl.modules.understanding import BuiltinUnderstanding
 
 __all__ = ["ENCODER_NAMES", "COMPONENT_NAMES", "build_components", "run_components",
            "describe_components", "gate_module"]
-
-logger = logging.getLogger(__name__)
 
 #: The observation side, in the order it runs.
 ENCODER_NAMES = ("image_encoder", "text_encoder", "state_encoder", "tactile_history_encoder",
