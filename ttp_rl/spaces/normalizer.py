@@ -321,7 +321,11 @@ class Normalizer(nn.Module):
         """Read a normaliser written by :meth:`to_safetensors` (or ``save_file(state_dict())``)."""
         from safetensors.torch import load_file
 
-        tensors = load_file(str(path))
+        try:
+            tensors = load_file(str(path))  # never unpickles
+        except Exception as e:  # safetensors raises its own error types
+            raise ValueError(f"{str(path)!r}: not a safetensors file ({type(e).__name__}: "
+                             f"{e})") from e
         need = ("offset", "scale", "mask", "fitted", "mode_code")
         missing = [k for k in need if k not in tensors]
         if missing:
