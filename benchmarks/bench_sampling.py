@@ -59,7 +59,7 @@ from ttp_rl.train.precision import cpu_info, resolve_precision
 
 def _observation(policy, td, dtype) -> dict:
     """The observation values the sampler reads (``{key: [1, ...]}``), floats in ``dtype``."""
-    values, _ = policy.edge.read(td)
+    values = policy.observation_values(td)
     return {k: v.to(dtype) if v.is_floating_point() else v for k, v in values.items()}
 
 

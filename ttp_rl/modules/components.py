@@ -100,7 +100,7 @@ def init_layers_interleaved(experts: Iterable[nn.Module | None]) -> None:
     order in which ttp_rl drew them when they were one stacked ``[E, in, out]`` tensor per weight,
     so a seed still builds the same model."""
     experts = [e for e in experts if e is not None]
-    for i in range(len(experts[0].layers)):
+    for i in range(len(experts[0].layers) if experts else 0):
         for name in EXPERT_WEIGHTS:
             for e in experts:
                 init_expert_weight(getattr(e.layers[i], name))
@@ -186,10 +186,9 @@ def build_components(config: TTPConfig, *, time: TimeEmbedding | None = None,
             **shape, num_hands=NUM_HANDS, num_taxels=NUM_TAXELS,
             min_remaining=1.0 / c.num_denoise_steps, init_layers=False) if c.tactile_expert else None
         fresh.append(built["tactile_expert"])
-    if [e for e in fresh if e is not None]:
-        init_layers_interleaved(fresh)
+    init_layers_interleaved(fresh)
     if "gate" not in replace:
-        num = 1 + ((replace.get("tactile_expert", built.get("tactile_expert"))) is not None)
+        num = 1 + (replace.get("tactile_expert", built.get("tactile_expert")) is not None)
         built["gate"] = gate_module(ManifoldPreservingGate(
             width=we, dim=c.mpg_size, num_projections=c.mpg_projections, lam=c.mpg_lambda,
             tau=c.mpg_tau, num_anchors=num)) if c.mpg else None
@@ -234,21 +233,20 @@ def run_components(components: Iterable[TensorDictModuleBase | None],
     return values
 
 
-def describe_components(components: dict[str, TensorDictModuleBase],
-                        experts: Iterable[nn.Module] = ()) -> str:
+def describe_components(components: dict[str, TensorDictModuleBase]) -> str:
     """A table of the components: name, module class, parameters, keys read and written; the
-    ``experts`` (parts of the ``experts`` component) follow as ``experts.action`` /
+    experts (parts of the ``experts`` component) follow it as ``experts.action`` /
     ``experts.tactile`` with the keys of their modality."""
     rows = []
     for name, comp in components.items():
         rows.append((name, type(getattr(comp, "module", comp)).__name__,
                      sum(p.numel() for p in comp.parameters()), comp.in_keys, comp.out_keys))
-        if name == "experts":
-            for e in experts:
-                part = "action" if e.velocity_key == comp.out_keys[0] else "tactile"
-                rows.append((f"experts.{part}", type(e).__name__,
-                             sum(p.numel() for p in e.parameters()),
-                             [e.noisy_key, e.flow_time_key], [e.velocity_key]))
+        if isinstance(comp, MixtureOfTransformers):
+            for part, e in (("action", comp.action), ("tactile", comp.tactile)):
+                if e is not None:
+                    rows.append((f"{name}.{part}", type(e).__name__,
+                                 sum(p.numel() for p in e.parameters()),
+                                 [e.noisy_key, e.flow_time_key], [e.velocity_key]))
     name_w = max(len(r[0]) for r in rows)
     kind_w = max(len(r[1]) for r in rows)
     lines = []

@@ -235,7 +235,7 @@ class TTPPolicy(TensorDictModuleBase):
 
     def describe(self) -> str:
         """The components with their module class, keys and parameter counts, as a table."""
-        return describe_components(self.components, experts=self.experts.experts)
+        return describe_components(self.components)
 
     @property
     def velocity_module(self) -> TensorDictSequential:

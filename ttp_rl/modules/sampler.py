@@ -123,14 +123,13 @@ class FlowSampler:
             directions = random_directions(gate.num_projections, gate.dim, device=device, dtype=dtype)
         weights = experts.stacked_weights()
         available = values[TACTILE_AVAILABLE_KEY] if tactile else None
-        packed = not use_cache and getattr(self.policy.understanding.module, "supports_packed",
-                                           False)
-        if packed:
+        backbone = getattr(self.policy.understanding, "module", None)  # its tensor module
+        if not use_cache and getattr(backbone, "supports_packed", False):
             tokens, mask = self._fn("query")(values)
             velocity_fn = self._fn("velocity_packed")
 
             def field(**kw):
-                return velocity_fn(tokens, mask, self.policy.understanding.module.blocks, **kw)
+                return velocity_fn(tokens, mask, backbone.blocks, **kw)
         else:
             # cached: the query once, in-place KV buffers when no autograd graph is recorded;
             # uncached without a packed schedule (InternVL): the query re-encoded every step
