@@ -173,6 +173,7 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.modules import make_ttp_policy
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
     from ttp_rl.spaces.delta import to_delta
+    from ttp_rl.train.checkpoint import seed_rngs
     from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.distributed import init_distributed
     from ttp_rl.train.precision import resolve_precision
@@ -184,7 +185,7 @@ def run(cfg: DictConfig) -> dict:
     info = init_distributed(device=cfg.device)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(cfg.seed)
+    seed_rngs(cfg.seed)  # torch, Python, NumPy
     if cfg.deterministic:
         torch.use_deterministic_algorithms(True, warn_only=True)
     task, d, t, e = cfg.task, cfg.data, cfg.train, cfg.eval

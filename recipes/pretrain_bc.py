@@ -86,6 +86,7 @@ def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision,
     """``train.steps``, or fewer where they would overrun ``train.time_budget_s`` here: one
     training step and one validation sampling call are timed (no optimiser step, the RNG
     restored, so the run is the same as without the probe). A resumed run keeps its steps."""
+    from ttp_rl.progress import Progress
     from ttp_rl.train.budget import StepBudget, fit_steps, probe_seconds
     from ttp_rl.train.checkpoint import checkpoint_state, latest_checkpoint
     from ttp_rl.train.trainer import LossForward
@@ -116,9 +117,13 @@ def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision,
                 policy(val_batch.clone(False))
 
         # warm-up: the compiled forward compiles here (once: training reuses it)
-        step_s = probe_seconds(train_step, warmup=1, repeats=2)
+        what = ("compiling the training forward and timing a step" if t.compile
+                else "timing a training step")
+        with Progress(what, expected="about 75 s on a cold cache" if t.compile else None):
+            step_s = probe_seconds(train_step, warmup=1, repeats=2)
         policy.eval()
-        sample_s = probe_seconds(sample, warmup=0, repeats=1)
+        with Progress("timing a validation sample"):
+            sample_s = probe_seconds(sample, warmup=0, repeats=1)
         policy.train()
         n_evals = 2 + ((t.steps - 1) // t.eval_every if t.eval_every else 0)
         per_batch_s = n_evals * e.num_samples * sample_s  # one validation batch, every evaluation
@@ -152,6 +157,7 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.modules import make_ttp_policy
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
     from ttp_rl.spaces.delta import StateActionTransform
+    from ttp_rl.train.checkpoint import seed_rngs
     from ttp_rl.train.data_order import ResumableBatchOrder
     from ttp_rl.train.distributed import init_distributed, shutdown_distributed
     from ttp_rl.train.precision import resolve_precision
@@ -168,7 +174,7 @@ def run(cfg: DictConfig) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     precision = resolve_precision(cfg.train.bf16, device=info.device)
     log.info("precision %s: %s", precision.name, precision.reason)
-    torch.manual_seed(cfg.seed + info.rank)
+    seed_rngs(cfg.seed + info.rank)  # torch, Python, NumPy
     if cfg.deterministic:
         torch.use_deterministic_algorithms(True, warn_only=True)
 
@@ -222,7 +228,8 @@ def run(cfg: DictConfig) -> dict:
                                            action_normalizer=norms["action"], hands=hands,
                                            max_batches=sized.eval_batches or cfg.eval.batches,
                                            delta_actions=d.delta_actions,
-                                           num_samples=cfg.eval.num_samples)
+                                           num_samples=cfg.eval.num_samples,
+                                           progress=f"validation at step {step}")
         if rerun_log is not None:  # the first validation batch's predictions, on the hands
             from ttp_rl import keys
             from ttp_rl.spaces.delta import delta_dims

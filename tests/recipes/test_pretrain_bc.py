@@ -218,3 +218,32 @@ def test_ablation_switches_change_the_model(dataset):
         return set(ds.episodes)
 
     assert len(episodes(0.25)) < len(episodes(1.0)) and episodes(0.25) <= episodes(1.0)
+
+
+@pytest.mark.slow
+def test_piped_output_says_what_the_run_does_at_least_every_15_s(dataset, tmp_path):
+    """A newcomer's run with its output piped (CI, `| tee`): no silence over 15 s, from the
+    launch to the exit, through compilation, validation and training."""
+    args = [f"data.path={dataset}", f"run_dir={tmp_path / 'run'}", "train.steps=300",
+            *[a for a in SMALL if a != "train.log_every=1"], "train.compile=true"]
+    env = {k: v for k, v in _env().items() if not k.startswith("TTP_RL_PROGRESS")}
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, str(RECIPE), *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    stamped = [(time.monotonic() - t0, line.rstrip()) for line in proc.stdout]
+    assert proc.wait(timeout=600) == 0, "\n".join(line for _, line in stamped[-40:])
+    times = [0.0] + [t for t, _ in stamped] + [time.monotonic() - t0]
+    gaps = [(b - a, i) for i, (a, b) in enumerate(zip(times, times[1:]))]
+    worst, at = max(gaps)
+    context = "\n".join(f"{t:6.1f} {line[:140]}" for t, line in stamped[max(0, at - 3):at + 2])
+    assert worst <= 15.0, f"{worst:.1f} s without a line before:\n{context}"
+    text = "\n".join(line for _, line in stamped)
+    for phase in ("compiling the training forward", "validation at step 0: started",
+                  "train: started (300 steps)", "validation at step 300: done"):
+        assert phase in text, phase
+    began = next(t for t, line in stamped if "train: started" in line)
+    ended = next(t for t, line in stamped if "train: done" in line)
+    periodic = [line for t, line in stamped if began < t < ended and "train: " in line]
+    # one line per 10 s of training (the default interval), each with its rate and ETA
+    assert len(periodic) >= int((ended - began) // 10.5), text
+    assert all("steps/s, ETA" in line for line in periodic), periodic

@@ -43,6 +43,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.reader import TactileDataset
+from ttp_rl.data.staging import staging_dir
 from ttp_rl.keys import (
     ACTION_DIM,
     ACTION_KEY,
@@ -58,6 +59,7 @@ from ttp_rl.keys import (
     TACTILE_AVAILABLE_KEY,
     TACTILE_KEY,
 )
+from ttp_rl.progress import Progress
 
 __all__ = ["FrameCache", "content_key", "open_frame_cache", "resize_frames"]
 
@@ -219,9 +221,7 @@ def _episode_rows(dataset: TactileDataset, ep: int, cameras: list[str], size: tu
 def _build(dataset: TactileDataset, path: Path, *, image_size, cameras, skip_bad_episodes) -> None:
     n = dataset.num_frames
     h, w = image_size
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    tmp = staging_dir(path)  # renamed into place once complete
     td = TensorDict(batch_size=[n]).memmap_(tmp / "frames")
     specs = {
         IMAGE_KEY: ((n, len(cameras), 3, h, w), torch.uint8),
@@ -238,23 +238,26 @@ def _build(dataset: TactileDataset, path: Path, *, image_size, cameras, skip_bad
     episodes, skipped = [], {}
     start = 0
     log.info("building the frame cache of %s (%d episodes, %d frames) in %s", dataset.root, len(dataset), n, path)
-    for ep in range(len(dataset)):
-        length = dataset.episodes[ep].length
-        try:
-            out = _episode_rows(dataset, ep, cameras, image_size)
-        except ValueError as err:
-            if not skip_bad_episodes:
-                shutil.rmtree(tmp, ignore_errors=True)
-                raise
-            log.warning("skipping episode %d: %s", ep, err)
-            skipped[ep] = str(err)
-            start += length  # its rows stay unused
-            continue
-        for key, value in out["rows"].items():
-            arrays[key][start : start + length] = value
-        episodes.append({"start": start, "length": length, "episode_index": ep, "task": out["task"],
-                         "embodiment": out["embodiment"], "embodiment_id": out["embodiment_id"]})
-        start += length
+    with Progress("building the frame cache", total=len(dataset), unit="episode") as bar:
+        for ep in range(len(dataset)):
+            length = dataset.episodes[ep].length
+            try:
+                out = _episode_rows(dataset, ep, cameras, image_size)
+            except ValueError as err:
+                if not skip_bad_episodes:
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    raise
+                log.warning("skipping episode %d: %s", ep, err)
+                skipped[ep] = str(err)
+                start += length  # its rows stay unused
+                bar.update(1)
+                continue
+            for key, value in out["rows"].items():
+                arrays[key][start : start + length] = value
+            episodes.append({"start": start, "length": length, "episode_index": ep, "task": out["task"],
+                             "embodiment": out["embodiment"], "embodiment_id": out["embodiment_id"]})
+            start += length
+            bar.update(1)
     if not episodes:
         shutil.rmtree(tmp, ignore_errors=True)
         raise ValueError(f"{dataset.root}: every episode is corrupt; nothing to cache")

@@ -42,6 +42,7 @@ import torch
 
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.hoi_tac import DEFAULT_CONTACT_THRESHOLD, vertex_contacts
+from ttp_rl.data.staging import staging_dir
 from ttp_rl.data.synthetic_tasks import (
     COLOURS,
     EpisodeSpec,
@@ -50,6 +51,7 @@ from ttp_rl.data.synthetic_tasks import (
     script_episode,
 )
 from ttp_rl.keys import HAND_NAMES, NUM_HANDS, NUM_TAXELS
+from ttp_rl.progress import Progress
 from ttp_rl.spaces.tactile import vertices_to_taxels
 
 __all__ = [
@@ -275,12 +277,12 @@ def generate_dataset(
     writer = LeRobotWriter(out, fps=fps, features=_features(image_size), embodiment=EMBODIMENT,
                            overwrite=overwrite)  # fmt: skip
     stream = _episodes(episodes=episodes, seed=seed, image_size=image_size, workers=workers)
-    for i, (frames, task) in enumerate(stream):
-        writer.add_episode(frames, task=task)
-        if (i + 1) % 20 == 0:
-            log.info("synthetic: %d/%d episodes (%.1f s)", i + 1, episodes,
-                     time.perf_counter() - start)  # fmt: skip
-    path = writer.finalize()
+    with Progress(f"generating {episodes} synthetic episodes", total=episodes,
+                  unit="episode") as bar:
+        for frames, task in stream:
+            writer.add_episode(frames, task=task)
+            bar.update(1)
+        path = writer.finalize()
     log.info("synthetic: wrote %d episodes to %s in %.1f s (%d worker(s))", episodes, path,
              time.perf_counter() - start, workers)  # fmt: skip
     return path
@@ -315,9 +317,7 @@ def ensure_default_dataset(cache_dir: str | os.PathLike | None = None) -> Path:
             "let ensure_default_dataset regenerate it"
         )
     root.mkdir(parents=True, exist_ok=True)
-    tmp = root / f".{DEFAULT_VERSION}.tmp-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
+    tmp = staging_dir(final)  # renamed into place once complete
     log.info("generating the default synthetic dataset into %s (first use)", final)
     generate_dataset(tmp, episodes=DEFAULT_EPISODES, seed=DEFAULT_SEED)
     try:

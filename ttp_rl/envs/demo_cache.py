@@ -78,6 +78,7 @@ def ensure_demos(task: str, *, episodes: int, seed: int, env_kwargs: Mapping,
         cache_dir: the cache's root (:func:`cache_root`).
     """
     from ttp_rl.data import lerobot_format as lf
+    from ttp_rl.data.staging import staging_dir
     from ttp_rl.data.writer import LeRobotWriter
     from ttp_rl.envs.demos import collect_episodes
     from ttp_rl.envs.tasks import get_task
@@ -96,8 +97,7 @@ def ensure_demos(task: str, *, episodes: int, seed: int, env_kwargs: Mapping,
     if not eps:
         raise RuntimeError(f"{spec.env_id}: the expert succeeded in no episode (seed {seed!r}, "
                            f"env {dict(env_kwargs)!r}); no demos to train on")
-    tmp = root.parent / f".{name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
+    tmp = staging_dir(root)  # renamed into place once complete
     cameras = {}
     if keys.IMAGE_KEY in eps[0].keys(True):
         size = tuple(eps[0].get(keys.IMAGE_KEY).shape[-2:])

@@ -16,6 +16,7 @@ import torch
 from tensordict import TensorDictBase
 
 from ttp_rl import keys
+from ttp_rl.progress import Progress
 
 __all__ = ["collect_episodes"]
 
@@ -89,23 +90,28 @@ def collect_episodes(
     )
     max_attempts = 4 * episodes if max_attempts is None else max_attempts
     kept: list[TensorDictBase] = []
-    seen, partial = 0, {}
+    seen, successes, partial = 0, 0, {}
+    bar = Progress(f"collecting {env_id} episodes", total=episodes, unit="episode")
     try:
         for batch in collector:
             for ep in _split_episodes(batch, partial):
                 seen += 1
                 info = ep.get(("next", keys.ENV_INFO_KEY))
                 ok = bool(info.get("success")[-1])
+                successes += ok
                 if ok or not only_success:
                     frames = ep.select(*[k for k in _FRAME_KEYS if k in ep.keys(True)])
                     frames.set(keys.ENV_INFO_KEY, info)
                     frames.set(keys.INSTRUCTION_KEY, ep.get(keys.INSTRUCTION_KEY))
                     kept.append(frames)
+                    bar.update(1)
+                bar.set_postfix(tried=seen, success_rate=f"{successes / seen:.2f}")
                 if len(kept) >= episodes or seen >= max_attempts:
                     break
             if len(kept) >= episodes or seen >= max_attempts:
                 break
     finally:
+        bar.close()
         collector.shutdown()
         if not env.is_closed:
             env.close()

@@ -53,6 +53,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ttp_rl import keys
+from ttp_rl.progress import Progress
 
 __all__ = ["PLUG_IN_SPLITS", "wilson_interval", "mean_interval", "evaluate_policy",
            "TouchZeroed", "task_policy_factory", "evaluate_task", "main"]
@@ -179,14 +180,21 @@ def evaluate_policy(
         )
         results: list[dict] = []
         lengths: dict[int, int] = {}
+        bar = Progress(f"evaluating {split} ({env_id})", total=episodes, unit="episode")
         try:
             for batch in collector:
                 if on_batch is not None:
                     on_batch(split, batch)
-                results.extend(_episodes_from_batch(batch, metrics, lengths))
+                new = _episodes_from_batch(batch, metrics, lengths)[: episodes - len(results)]
+                results.extend(new)
+                if new:
+                    bar.update(len(new))
+                    wins = sum(r["success"] for r in results)
+                    bar.set_postfix(success_rate=f"{wins / len(results):.2f}")
                 if len(results) >= episodes:
                     break
         finally:
+            bar.close()
             collector.shutdown()
             if not env.is_closed:
                 env.close()

@@ -43,6 +43,7 @@ from torch import nn
 from ttp_rl import keys
 from ttp_rl.eval import motion
 from ttp_rl.hand.model import HandModel
+from ttp_rl.progress import Progress
 from ttp_rl.spaces.action import slot
 from ttp_rl.spaces.delta import delta_dims, from_delta
 from ttp_rl.spaces.embodiments import embodiment_id, get_embodiment
@@ -90,6 +91,7 @@ def evaluate_pretraining(
     max_batches: int | None = None,
     delta_actions: bool = False,
     num_samples: int = 1,
+    progress: str | None = "validation",
 ) -> dict[str, float]:
     """Run the policy on validation batches and return the metrics of the module docstring.
 
@@ -105,6 +107,8 @@ def evaluate_pretraining(
             (:mod:`ttp_rl.spaces.delta`); they are made absolute before scoring.
         num_samples: samples N drawn per validation sample; the scored forecast is their
             element-wise median (see the module docstring). 1: the single sample itself.
+        progress: what the progress report calls this run (:class:`ttp_rl.progress.Progress`,
+            one step per batch); None: no report.
     """
     if not (isinstance(num_samples, int) and num_samples >= 1):
         raise ValueError(f"evaluate_pretraining: num_samples must be an int >= 1, got {num_samples!r}")
@@ -118,65 +122,75 @@ def evaluate_pretraining(
         sums[name] = sums.get(name, 0.0) + (values * w).sum()
         counts[name] = counts.get(name, 0.0) + w.sum()
 
-    for i, batch in enumerate(batches):
-        if max_batches is not None and i >= max_batches:
-            break
-        is_human = batch.get(keys.EMBODIMENT_KEY) == human  # [B]
-        if not bool(is_human.any()):
-            continue
-        batch = batch[is_human]
-        # N calls, not one on the batch repeated N times: that is slower on a CPU (memory-bound)
-        outs = [policy(batch.clone(False)) for _ in range(num_samples)]
-        has_tac = keys.TACTILE_SAMPLE_KEY in outs[0].keys(include_nested=True)  # absent w/o tac-pred
-        emb = batch.get(keys.EMBODIMENT_KEY)
-        pred = _median([o.get(keys.ACTION_SAMPLE_KEY) for o in outs])  # [B, K, 200]
-        true = batch.get(keys.ACTION_CHUNK_KEY).float()
-        state = batch.get(keys.STATE_KEY).float()
-        if action_normalizer is not None:
-            pred = action_normalizer.denormalize(pred, emb)
-            true = action_normalizer.denormalize(true, emb)
-        if state_normalizer is not None:
-            state = state_normalizer.denormalize(state, emb)
-        if delta_actions:
-            dims = delta_dims(batch.get(keys.ACTION_MASK_KEY), batch.get(keys.STATE_MASK_KEY))
-            pred, true = from_delta(pred, state, dims), from_delta(true, state, dims)
-        # unused dims carry noise in a sample: keep only the embodiment's own dims
-        amask = adapter.action_mask(device=pred.device) | adapter.state_mask(device=pred.device)
-        pred = pred * amask
-        hold = state[:, None, :].expand_as(true)  # [B, K, 200]: the current pose, held
-        valid = ~batch.get(keys.ACTION_IS_PAD_KEY)  # [B, K]
-        action_mask = batch.get(keys.ACTION_MASK_KEY)
-        poses = {name: decode_human_hands(x, state, hands) for name, x in
-                 (("pred", pred), ("true", true), ("hold", hold))}
-        for side in poses["true"]:
-            active = action_mask[:, slot(_SIDES[side][2])].all(-1)  # [B]
-            v = valid & active[:, None]  # [B, K]
-            kp_p, gr_p, lr_p = poses["pred"][side]
-            kp_t, gr_t, lr_t = poses["true"][side]
-            kp_h = poses["hold"][side][0]
-            err = torch.linalg.vector_norm(kp_p - kp_t, dim=-1).mean(-1) * 1000.0  # [B, K] mm
-            add("mpjpe", err, v)
-            add("mpjpe_hold", torch.linalg.vector_norm(kp_h - kp_t, dim=-1).mean(-1) * 1000.0, v)
-            aligned, _, r_align, _ = motion.procrustes_align(kp_p.double(), kp_t.double())
-            add("pa_mpjpe", torch.linalg.vector_norm(aligned - kp_t.double(), dim=-1).mean(-1)
-                .float() * 1000.0, v)
-            add("mpjae", motion.geodesic_angle(lr_p, lr_t).mean(-1), v)
-            add("pa_mpjae", motion.geodesic_angle(r_align.float()[..., None, :, :] @ gr_p, gr_t)
-                .mean(-1), v)
-        # touch
-        tac_true = batch.get(keys.TACTILE_CHUNK_KEY).float()
-        last = batch.get(keys.TACTILE_KEY).float()[:, None].expand_as(tac_true)
-        avail = batch.get(keys.TACTILE_AVAILABLE_KEY)  # [B, hands]
-        tv = (valid[:, :, None] & avail[:, None, :])  # [B, K, hands]
-        if has_tac:
-            # readings live in [0, 1]: the prediction is projected onto that range to be scored
-            samples = [o.get(keys.TACTILE_SAMPLE_KEY).float().clamp(0.0, 1.0) for o in outs]
-            tac_pred = _median(samples)  # [B, K, h, 351]
-            add("tactile_error", (tac_pred - tac_true).abs().mean(-1), tv)
-            add("tactile_error_one_sample", (samples[0] - tac_true).abs().mean(-1), tv)
-        add("tactile_error_last_reading", (last - tac_true).abs().mean(-1), tv)
-    if not sums:
-        raise ValueError(f"no validation sample of embodiment {HUMAN_EMBODIMENT!r} was seen")
+    try:
+        total = len(batches)  # type: ignore[arg-type]
+    except TypeError:  # an iterable without a length
+        total = None
+    if max_batches is not None:
+        total = max_batches if total is None else min(total, max_batches)
+    bar = Progress(progress or "validation", total=total, unit="batch",
+                   mode=None if progress else "off")
+    with bar:
+        for i, batch in enumerate(batches):
+            if max_batches is not None and i >= max_batches:
+                break
+            is_human = batch.get(keys.EMBODIMENT_KEY) == human  # [B]
+            if not bool(is_human.any()):
+                continue
+            batch = batch[is_human]
+            # N calls, not one on the batch repeated N times: that is slower on a CPU (memory-bound)
+            outs = [policy(batch.clone(False)) for _ in range(num_samples)]
+            bar.update(1)
+            has_tac = keys.TACTILE_SAMPLE_KEY in outs[0].keys(include_nested=True)  # absent w/o tac-pred
+            emb = batch.get(keys.EMBODIMENT_KEY)
+            pred = _median([o.get(keys.ACTION_SAMPLE_KEY) for o in outs])  # [B, K, 200]
+            true = batch.get(keys.ACTION_CHUNK_KEY).float()
+            state = batch.get(keys.STATE_KEY).float()
+            if action_normalizer is not None:
+                pred = action_normalizer.denormalize(pred, emb)
+                true = action_normalizer.denormalize(true, emb)
+            if state_normalizer is not None:
+                state = state_normalizer.denormalize(state, emb)
+            if delta_actions:
+                dims = delta_dims(batch.get(keys.ACTION_MASK_KEY), batch.get(keys.STATE_MASK_KEY))
+                pred, true = from_delta(pred, state, dims), from_delta(true, state, dims)
+            # unused dims carry noise in a sample: keep only the embodiment's own dims
+            amask = adapter.action_mask(device=pred.device) | adapter.state_mask(device=pred.device)
+            pred = pred * amask
+            hold = state[:, None, :].expand_as(true)  # [B, K, 200]: the current pose, held
+            valid = ~batch.get(keys.ACTION_IS_PAD_KEY)  # [B, K]
+            action_mask = batch.get(keys.ACTION_MASK_KEY)
+            poses = {name: decode_human_hands(x, state, hands) for name, x in
+                     (("pred", pred), ("true", true), ("hold", hold))}
+            for side in poses["true"]:
+                active = action_mask[:, slot(_SIDES[side][2])].all(-1)  # [B]
+                v = valid & active[:, None]  # [B, K]
+                kp_p, gr_p, lr_p = poses["pred"][side]
+                kp_t, gr_t, lr_t = poses["true"][side]
+                kp_h = poses["hold"][side][0]
+                err = torch.linalg.vector_norm(kp_p - kp_t, dim=-1).mean(-1) * 1000.0  # [B, K] mm
+                add("mpjpe", err, v)
+                add("mpjpe_hold", torch.linalg.vector_norm(kp_h - kp_t, dim=-1).mean(-1) * 1000.0, v)
+                aligned, _, r_align, _ = motion.procrustes_align(kp_p.double(), kp_t.double())
+                add("pa_mpjpe", torch.linalg.vector_norm(aligned - kp_t.double(), dim=-1).mean(-1)
+                    .float() * 1000.0, v)
+                add("mpjae", motion.geodesic_angle(lr_p, lr_t).mean(-1), v)
+                add("pa_mpjae", motion.geodesic_angle(r_align.float()[..., None, :, :] @ gr_p, gr_t)
+                    .mean(-1), v)
+            # touch
+            tac_true = batch.get(keys.TACTILE_CHUNK_KEY).float()
+            last = batch.get(keys.TACTILE_KEY).float()[:, None].expand_as(tac_true)
+            avail = batch.get(keys.TACTILE_AVAILABLE_KEY)  # [B, hands]
+            tv = (valid[:, :, None] & avail[:, None, :])  # [B, K, hands]
+            if has_tac:
+                # readings live in [0, 1]: the prediction is projected onto that range to be scored
+                samples = [o.get(keys.TACTILE_SAMPLE_KEY).float().clamp(0.0, 1.0) for o in outs]
+                tac_pred = _median(samples)  # [B, K, h, 351]
+                add("tactile_error", (tac_pred - tac_true).abs().mean(-1), tv)
+                add("tactile_error_one_sample", (samples[0] - tac_true).abs().mean(-1), tv)
+            add("tactile_error_last_reading", (last - tac_true).abs().mean(-1), tv)
+        if not sums:
+            raise ValueError(f"no validation sample of embodiment {HUMAN_EMBODIMENT!r} was seen")
     return {k: float(sums[k] / counts[k]) for k in sums}
 
 

@@ -11,8 +11,11 @@ A checkpoint is a directory ``<ckpt_root>/step_<N>/`` holding::
 It is first written to a hidden temporary directory beside it and renamed into place (``rename`` is
 atomic on POSIX), and only then does ``<ckpt_root>/latest`` (a one-line text file, itself replaced
 atomically) point at it. A kill at any moment leaves either the previous checkpoint or the new one,
-never a half-written directory that :func:`load_checkpoint` would read. Loading reads safetensors and
-JSON only: no pickle, so a checkpoint cannot execute code.
+never a half-written directory that :func:`load_checkpoint` would read. A checkpoint being deleted
+(pruned, or replaced by a rewrite of its step) is first renamed to a hidden name, so no
+half-deleted ``step_*`` either; the hidden debris of a killed writer is swept by the next save.
+``benchmarks/soak_kill.py`` kills runs inside each of these moments and checks both claims.
+Loading reads safetensors and JSON only: no pickle, so a checkpoint cannot execute code.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ __all__ = [
     "optimizer_state_to_flat",
     "optimizer_state_from_flat",
     "capture_rng_state",
+    "seed_rngs",
     "restore_rng_state",
     "CheckpointError",
 ]
@@ -110,6 +114,16 @@ def optimizer_state_from_flat(tensors: dict[str, torch.Tensor], meta: dict) -> d
     return {"state": state, "param_groups": groups}
 
 
+def seed_rngs(seed: int) -> None:
+    """Seed torch (CPU and CUDA), Python's ``random`` and NumPy's global generator: a fresh run's
+    RNG states are then a function of ``seed`` (all three go into every checkpoint, and a
+    resumed run restores them), so a run killed and resumed ends with the same states as one
+    that was not."""
+    torch.manual_seed(seed)
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - the legacy global generator is the one seeded
+
+
 def capture_rng_state() -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Torch (CPU and CUDA) RNG states as tensors; Python and NumPy states as JSON."""
     tensors = {"rng.torch": torch.get_rng_state()}
@@ -174,6 +188,12 @@ def save_checkpoint(
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
+    for debris in [*root.glob(".step_*"), *root.glob(f".{_LATEST}.*")]:
+        # left by a writer killed mid-write (a root has one writer, the main rank)
+        if debris.is_dir():
+            shutil.rmtree(debris, ignore_errors=True)
+        else:
+            debris.unlink(missing_ok=True)
     final = root / f"step_{step:08d}"
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".step_{step:08d}.", suffix=".tmp"))
     try:
@@ -195,8 +215,8 @@ def save_checkpoint(
         for f in tmp.iterdir():
             with open(f, "rb") as fh:
                 os.fsync(fh.fileno())
-        if final.exists():
-            shutil.rmtree(final)
+        if final.exists():  # written before by a run killed before it moved `latest`
+            _remove(final)
         os.replace(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -205,9 +225,17 @@ def save_checkpoint(
     if keep_last is not None:
         old = sorted(p for p in root.glob("step_*") if p.is_dir() and p != final)
         for p in old[: max(0, len(old) - (keep_last - 1))]:
-            shutil.rmtree(p, ignore_errors=True)
+            _remove(p)
     log.info("saved checkpoint %s", final)
     return final
+
+
+def _remove(path: Path) -> None:
+    """Delete a checkpoint directory: first renamed to a hidden name (atomic), so a kill midway
+    never leaves a half-deleted ``step_*`` under its own name; the next save sweeps the rest."""
+    trash = path.with_name(f".{path.name}.trash-{os.getpid()}")
+    os.replace(path, trash)
+    shutil.rmtree(trash, ignore_errors=True)
 
 
 def latest_checkpoint(root: str | os.PathLike) -> Path | None:

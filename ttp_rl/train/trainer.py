@@ -27,6 +27,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from ttp_rl.progress import Progress
 from ttp_rl.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from ttp_rl.train.distributed import DistInfo, all_reduce_mean
 
@@ -146,7 +147,8 @@ def train(
         extra_state: JSON-able state saved with every checkpoint (e.g. the config).
         check_compatible: called with a checkpoint's saved ``extra_state`` before resuming;
             raises if the checkpoint does not fit this run.
-        progress: show a tqdm bar (main rank only).
+        progress: report progress (main rank only): a bar on a terminal, a log line every
+            few seconds otherwise (:class:`ttp_rl.progress.Progress`).
         ddp: wrap in ``DistributedDataParallel`` (default: when ``dist_info.distributed``).
         find_unused_parameters: passed to DDP.
     """
@@ -223,58 +225,56 @@ def train(
         run_eval(0)
     bar = None
     if progress and dist_info.is_main:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=total_steps, initial=step, desc="train", dynamic_ncols=True)
+        bar = Progress("train", total=total_steps, initial=step, unit="step")
     it: Iterator[TensorDictBase] = iter(batches(step))
     model.train()
     window_t, window_n = time.perf_counter(), 0
-    while step < total_steps:
-        batch = next(it).to(device, non_blocking=True)
-        optimizer.zero_grad(set_to_none=True)
-        with _autocast(device, autocast_dtype):
-            total, terms = forward(batch)
-        if not bool(torch.isfinite(total)):
-            where = result.last_checkpoint or "none written yet"
-            raise TrainingDiverged(
-                f"non-finite loss at step {step + 1}: "
-                + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
-                + f"; the last good checkpoint is {where} (nothing was saved after the failure)"
+    # closed also on a diverged loss or an interrupt: no heartbeat outlives the loop
+    with bar if bar is not None else nullcontext():
+        while step < total_steps:
+            batch = next(it).to(device, non_blocking=True)
+            optimizer.zero_grad(set_to_none=True)
+            with _autocast(device, autocast_dtype):
+                total, terms = forward(batch)
+            if not bool(torch.isfinite(total)):
+                where = result.last_checkpoint or "none written yet"
+                raise TrainingDiverged(
+                    f"non-finite loss at step {step + 1}: "
+                    + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
+                    + f"; the last good checkpoint is {where} (nothing was saved after the failure)"
+                )
+            total.backward()
+            grad_norm = (
+                torch.nn.utils.clip_grad_norm_(params, grad_clip) if grad_clip is not None else None
             )
-        total.backward()
-        grad_norm = (
-            torch.nn.utils.clip_grad_norm_(params, grad_clip) if grad_clip is not None else None
-        )
-        optimizer.step()
-        if scheduler is not None:
-            scheduler.step()
-        step += 1
-        window_n += batch.batch_size[0] * dist_info.world_size
-        if step % log_every == 0 or step == total_steps:
-            terms = {k: all_reduce_mean(v, dist_info) for k, v in terms.items()}
-            now = time.perf_counter()
-            row = {"step": step, **{k: v.item() for k, v in terms.items()},
-                   "lr": optimizer.param_groups[0]["lr"],
-                   "samples_per_s": window_n / max(now - window_t, 1e-9)}
-            if grad_norm is not None:
-                row["grad_norm"] = float(grad_norm)
-            window_t, window_n = now, 0
-            result.history.append(row)
-            if logger is not None and dist_info.is_main:
-                for k, v in row.items():
-                    if k != "step":
-                        logger.log_scalar(f"train/{k}", v, step=step)
+            optimizer.step()
+            if scheduler is not None:
+                scheduler.step()
+            step += 1
+            window_n += batch.batch_size[0] * dist_info.world_size
+            if step % log_every == 0 or step == total_steps:
+                terms = {k: all_reduce_mean(v, dist_info) for k, v in terms.items()}
+                now = time.perf_counter()
+                row = {"step": step, **{k: v.item() for k, v in terms.items()},
+                       "lr": optimizer.param_groups[0]["lr"],
+                       "samples_per_s": window_n / max(now - window_t, 1e-9)}
+                if grad_norm is not None:
+                    row["grad_norm"] = float(grad_norm)
+                window_t, window_n = now, 0
+                result.history.append(row)
+                if logger is not None and dist_info.is_main:
+                    for k, v in row.items():
+                        if k != "step":
+                            logger.log_scalar(f"train/{k}", v, step=step)
+                if bar is not None:
+                    bar.set_postfix(loss=f"{row.get('loss_action', total.item()):.3f}",
+                                    samples_per_s=f"{row['samples_per_s']:.0f}")
             if bar is not None:
-                bar.set_postfix(loss=f"{row.get('loss_action', total.item()):.3f}",
-                                sps=f"{row['samples_per_s']:.0f}")
-        if bar is not None:
-            bar.update(1)
-        if eval_every and step % eval_every == 0 and step != total_steps:
-            run_eval(step)
-        if checkpoint_every and step % checkpoint_every == 0 and step != total_steps:
-            save(step)
-    if bar is not None:
-        bar.close()
+                bar.update(1)
+            if eval_every and step % eval_every == 0 and step != total_steps:
+                run_eval(step)
+            if checkpoint_every and step % checkpoint_every == 0 and step != total_steps:
+                save(step)
     if result.resumed_from != total_steps:
         run_eval(total_steps)
         save(total_steps)
