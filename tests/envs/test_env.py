@@ -155,10 +155,52 @@ def test_physics_blow_up_truncates_and_recovers(env):
     td = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))["next"]
     assert bool(td[keys.PHYSICS_UNSTABLE_KEY]) and bool(td["truncated"]) and bool(td["done"])
     assert torch.isfinite(td[keys.STATE_KEY]).all()  # the last finite observation
+    _assert_all_finite(td)  # its info too (the last sane step's), and a reward of 0
+    assert float(td["reward"]) == 0.0 and not bool(td["terminated"])
     td = env.reset()
     td = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))["next"]
     assert not bool(td[keys.PHYSICS_UNSTABLE_KEY])
     assert torch.isfinite(td["info", "plug_pose"]).all()
+
+
+def _assert_all_finite(td):
+    for key, value in td.items(include_nested=True, leaves_only=True):
+        if isinstance(value, torch.Tensor) and value.dtype.is_floating_point:
+            assert torch.isfinite(value).all(), key
+
+
+def test_finite_runaway_truncates_and_repeats_the_last_sane_step(env):
+    """A blow-up that stays finite (a body at 1e5 m/s: PhysicsGuard) is flagged and truncates;
+    the observation and info repeat the step before, the next reset rebuilds the scene."""
+    env.set_seed(0)
+    td = env.reset()
+    before = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))["next"]
+    env.ms_env.charger.set_linear_velocity(torch.full((1, 3), 1e5))
+    td = env.step(before.clone().set(keys.ACTION_KEY, _hold_action(env)))["next"]
+    assert bool(td[keys.PHYSICS_UNSTABLE_KEY]) and bool(td["truncated"]) and bool(td["done"])
+    assert torch.equal(td[keys.STATE_KEY], before[keys.STATE_KEY])
+    assert torch.equal(td["info", "plug_pose"], before["info", "plug_pose"])
+    assert float(td["reward"]) == 0.0
+    td = env.reset()
+    td = env.step(td.set(keys.ACTION_KEY, _hold_action(env)))["next"]
+    assert not bool(td[keys.PHYSICS_UNSTABLE_KEY])
+    _assert_all_finite(td)
+
+
+def test_physics_guard_names_the_runaway(env):
+    from ttp_rl.envs.physics_guard import PhysicsGuard
+
+    env.set_seed(0)
+    env.reset()
+    guard = PhysicsGuard()
+    guard.bind(env.ms_env)
+    assert guard.fault() is None
+    qpos = env.ms_env.agent.robot.get_qpos().clone()
+    qpos[0, 0] = 10.0  # far past the joint's limit (2.9 rad)
+    env.ms_env.agent.robot.set_qpos(qpos)
+    assert "joint 0 at 10" in guard.fault()
+    with pytest.raises(ValueError, match="max_speed"):
+        PhysicsGuard(max_speed=0.0)
 
 
 def test_serial_env_vectorises():

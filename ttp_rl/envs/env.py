@@ -36,9 +36,12 @@ action in front of it.
 Faults (never silent): an out-of-bounds action is clipped to the controller's limits and counted
 (``info.action_clipped`` / ``action_clip_count``); a non-finite action is not sent (the robot
 holds its last targets), the step is flagged (``info.action_nonfinite``) and
-``max_nonfinite_actions`` in a row truncate the episode; a non-finite simulator state truncates
-the episode with ``info.physics_unstable`` (the observation then repeats the last finite one),
-so a collector resets and goes on.
+``max_nonfinite_actions`` in a row truncate the episode; a non-finite simulator state, or a
+finite one that has blown up (:class:`~ttp_rl.envs.physics_guard.PhysicsGuard`: a joint far past
+its limits, a joint or body at an unphysical speed), truncates the episode with
+``info.physics_unstable`` (its info then repeats the last sane step's, as do the state and the
+touch where they are non-finite or blown up; its reward is 0 and the next reset rebuilds the
+scene), so a collector resets and goes on.
 
 The step calls ManiSkill's ``_step_action`` and ``get_info`` (or the task's
 ``evaluate_unbatched``, its info without the env batch, where it has one) directly rather than
@@ -84,6 +87,8 @@ from ttp_rl.envs.env_state import (
     split_info,
     unbatched_info,
 )
+from ttp_rl.envs.multi_agent_io import agent_bounds, joint_action, make_task_io
+from ttp_rl.envs.physics_guard import PhysicsGuard
 from ttp_rl.envs.step_mdp import (
     OwnLayoutStepMDP,
     new_tensordict,
@@ -113,6 +118,8 @@ class ManiSkillTactileEnv(EnvBase):
         instruction: language instruction (default: the task's).
         max_episode_steps: episode length (default: the task's registered one).
         max_nonfinite_actions: consecutive non-finite actions that end the episode.
+        physics_guard: what tells a finite simulator state that has blown up (default:
+            :class:`~ttp_rl.envs.physics_guard.PhysicsGuard` with its default bounds).
         tactile_projectors: sensor uid -> module mapping its native reading to ``[351]``
             (default: :func:`ttp_rl.envs.sensors.make_projector` of each declared sensor).
         env_kwargs: extra keyword arguments of the ManiSkill task (e.g. ``clearance=1e-3``).
@@ -153,6 +160,7 @@ class ManiSkillTactileEnv(EnvBase):
         instruction: str | None = None,
         max_episode_steps: int | None = None,
         max_nonfinite_actions: int = 3,
+        physics_guard: PhysicsGuard | None = None,
         tactile_projectors: dict[str, torch.nn.Module] | None = None,
         env_kwargs: dict | None = None,
         seed: int = 0,
@@ -175,7 +183,6 @@ class ManiSkillTactileEnv(EnvBase):
         import gymnasium as gym
         from mani_skill.utils.registration import REGISTERED_ENVS
 
-        from ttp_rl.envs.multi_agent_io import make_task_io
         from ttp_rl.spaces.embodiments import embodiment_id, get_embodiment
 
         registered = REGISTERED_ENVS.get(env_id)
@@ -202,6 +209,7 @@ class ManiSkillTactileEnv(EnvBase):
         registered_steps = registered.max_episode_steps if registered is not None else None
         self.max_episode_steps = int(max_episode_steps or registered_steps or 200)
         self.max_nonfinite_actions = int(max_nonfinite_actions)
+        self.physics_guard = PhysicsGuard() if physics_guard is None else physics_guard
         self.embodiment = get_embodiment(embodiment)
         self._embodiment_id = embodiment_id(embodiment)
         self._embodiment_tensor = torch.tensor(self._embodiment_id)
@@ -238,12 +246,7 @@ class ManiSkillTactileEnv(EnvBase):
             if self.fast_step:
                 raise ValueError(f"{env_id}: fast_step=True serves one-agent tasks; this one has "
                                  f"agents {list(boxes)}")
-            self._low = {k: torch.as_tensor(b.low, dtype=torch.float32) for k, b in boxes.items()}
-            self._high = {k: torch.as_tensor(b.high, dtype=torch.float32)
-                          for k, b in boxes.items()}
-            bounds = np.cumsum([0] + [int(np.prod(b.shape)) for b in boxes.values()])
-            self._agent_slices = [(k, slice(int(a), int(b)))
-                                  for k, a, b in zip(boxes, bounds[:-1], bounds[1:])]
+            self._low, self._high, self._agent_slices = agent_bounds(boxes)
             self._low_np = np.concatenate([v.numpy() for v in self._low.values()])  # [A]
             self._high_np = np.concatenate([v.numpy() for v in self._high.values()])
         else:
@@ -284,8 +287,9 @@ class ManiSkillTactileEnv(EnvBase):
         (position, axis-angle), gripper opening in [0, 1])."""
         return torch.tensor(self.robot_io.native_list(), dtype=torch.float32)  # [native_dim]
 
-    def _observe(self, info: dict) -> tuple[TensorDictBase, bool]:
-        """The ``"observation"`` entries and whether the simulator state is finite.
+    def _observe(self, info: dict, sane: bool = True) -> tuple[TensorDictBase, bool]:
+        """The ``"observation"`` entries and whether the simulator state is finite (and
+        ``sane``: else the state and the sensors' readings repeat the last ones).
 
         Built in numpy and wrapped once per entry: torch's per-call cost dominates on these
         small tensors. The unified state equals ``embodiment.to_unified`` of the float32 native
@@ -293,7 +297,7 @@ class ManiSkillTactileEnv(EnvBase):
         """
         ep = self._ep
         vec = self.robot_io.native_list()  # [native_dim] Python floats
-        finite = all(map(math.isfinite, vec))
+        finite = sane and all(map(math.isfinite, vec))
         if finite:
             state_np = np.zeros(keys.ACTION_DIM, np.float32)
             state_np[self._unified_index] = vec  # [200], unused dims exactly zero
@@ -309,7 +313,7 @@ class ManiSkillTactileEnv(EnvBase):
                 # one reduction for both checks where it decides them: a finite sum has no NaN /
                 # inf terms, and a non-zero one has a non-zero term (else checked entry by entry)
                 total = float(np.add.reduce(field_np, axis=None))
-                if math.isfinite(total) or all_finite(field_np):
+                if sane and (math.isfinite(total) or all_finite(field_np)):
                     field = torch.from_numpy(field_np)  # = sensor.field[0]
                 else:
                     finite, total = False, math.nan
@@ -374,17 +378,19 @@ class ManiSkillTactileEnv(EnvBase):
         _, info = self.ms_env.reset(seed=seed, options=options)
         ep.bind(self.ms_env)
         self.robot_io.bind(self.ms_env)
+        self.physics_guard.bind(self.ms_env)
         ep.unstable, ep.clip_count, ep.nonfinite_run, ep.last_fields = False, 0, 0, {}
         ep.last_image = None
         obs, _ = self._observe(info)
         info_out = fault_flags(False, 0, False, False, into=split_info(info)[0])
+        ep.last_info = info_out
         return self._pack(obs, info_out, None, False, False, False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = (own_layout_get(tensordict, keys.ACTION_KEY) if self.fast_step
                   else tensordict.get(keys.ACTION_KEY))
-        if self.agent_keys is not None:
-            action = self._joint_action(action)  # [A]: the agents' actions, concatenated
+        if self.agent_keys is not None:  # [A]: the agents' actions, concatenated
+            action = joint_action(action, self.agent_keys, self.env_id)
         if action.dtype is not torch.float32 or not action.is_cpu:
             action = action.to("cpu", torch.float32)
         u, ep = self.ms_env, self._ep
@@ -415,44 +421,34 @@ class ManiSkillTactileEnv(EnvBase):
                 u._step_action({k: torch.from_numpy(a[None, s]) for k, s in self._agent_slices})
         elapsed = int(ep.elapsed_np[0]) + 1
         ep.elapsed_np[0] = elapsed  # u._elapsed_steps += 1, in place
+        runaway = self.physics_guard.fault()  # None, or what has blown up though finite
         if self._unbatched_info:  # the task's info without the env batch
             info_out, info_finite = u.evaluate_unbatched()
             info = info_out
-            obs, finite = self._observe(None)
+            obs, finite = self._observe(None, runaway is None)
         else:
             info = u.get_info()
-            obs, finite = self._observe(info)
+            obs, finite = self._observe(info, runaway is None)
             info_out, info_finite = split_info(info)
         finite = finite and info_finite
         ep.unstable = not finite
-        success = bool(info["success"]) if "success" in info else False  # tensors of one value
-        fail = bool(info["fail"]) if "fail" in info else False
-        terminated = (success or fail) and finite
+        if finite:
+            ep.last_info = info_out
+            success = bool(info["success"]) if "success" in info else False  # one-value tensors
+            fail = bool(info["fail"]) if "fail" in info else False
+        else:  # the last sane step's entries (its fault flags are rewritten below)
+            info_out, success, fail = dict(ep.last_info), False, False
+            logger.warning("%s: the simulator blew up at step %d (%s); truncating", self.env_id,
+                           elapsed, runaway or "a non-finite reading")
+        terminated = success or fail
         truncated = (
             not finite
             or elapsed >= self.max_episode_steps
             or ep.nonfinite_run >= self.max_nonfinite_actions
         )
-        if not finite:
-            logger.warning(
-                "%s: non-finite simulator state at step %d; truncating", self.env_id, elapsed
-            )
         fault_flags(clipped, ep.clip_count, nonfinite, not finite, into=info_out)
         done = terminated or truncated
         return self._pack(obs, info_out, float(success), done, terminated, truncated)
-
-    def _joint_action(self, action) -> torch.Tensor:
-        """A two-arm task's dict action (a TensorDict: agent key -> ``[A_k]``) -> ``[A]``;
-        a missing agent or a plain tensor raise ``KeyError`` / ``TypeError`` naming them."""
-        if not isinstance(action, TensorDictBase):
-            raise TypeError(f"{self.env_id}: the action of a two-arm task is a dict with one "
-                            f"entry per agent {list(self.agent_keys)}, got a "
-                            f"{type(action).__name__}")
-        missing = [k for k in self.agent_keys if k not in action.keys()]
-        if missing:
-            raise KeyError(f"{self.env_id}: the dict action has no entry for agent(s) {missing}; "
-                           f"agents: {list(self.agent_keys)}")
-        return torch.cat([action.get(k).reshape(-1) for k in self.agent_keys])  # [A]
 
     def step(self, tensordict: TensorDictBase) -> TensorDictBase:
         """TorchRL's ``EnvBase.step`` (with ``fast_step``: its common case done directly,

@@ -78,11 +78,12 @@ class Episode:
     :class:`~ttp_rl.envs.robot_io.RobotIO`."""
 
     __slots__ = ("unstable", "clip_count", "nonfinite_run", "last_state", "last_fields",
-                 "last_image", "elapsed_np")
+                 "last_image", "last_info", "elapsed_np")
 
     def __init__(self) -> None:
         self.unstable, self.clip_count, self.nonfinite_run = False, 0, 0
         self.last_state, self.last_fields, self.last_image = None, {}, None
+        self.last_info: dict = {}  # the last sane step's info entries
         self.elapsed_np = None
 
     def bind(self, ms_env) -> None:

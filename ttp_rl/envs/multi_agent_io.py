@@ -17,11 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+import numpy as np
 import torch
+from tensordict import TensorDictBase
 
 from ttp_rl.envs.robot_io import RobotIO, make_robot_io
 
-__all__ = ["MultiAgentIO", "make_task_io"]
+__all__ = ["MultiAgentIO", "agent_bounds", "joint_action", "make_task_io"]
 
 
 class MultiAgentIO:
@@ -145,3 +147,27 @@ def make_task_io(spec, *, embodiment: str | None = None, control_mode: str | Non
                               side=robot.side, agent_key=key)
            for key, robot in zip(spec.agent_keys, spec.robots, strict=True)}
     return MultiAgentIO(ios)
+
+
+def agent_bounds(boxes: Mapping) -> tuple[dict, dict, list[tuple[str, slice]]]:
+    """A two-arm task's controller bounds from its action space's boxes (agent key -> gymnasium
+    ``Box``): agent key -> low / high ``[A_k]`` (float32 tensors), and each agent's
+    ``(key, slice)`` of the agents' concatenated action ``[A]`` (agent order)."""
+    low = {k: torch.as_tensor(b.low, dtype=torch.float32) for k, b in boxes.items()}
+    high = {k: torch.as_tensor(b.high, dtype=torch.float32) for k, b in boxes.items()}
+    bounds = np.cumsum([0] + [int(np.prod(b.shape)) for b in boxes.values()])
+    slices = [(k, slice(int(a), int(b))) for k, a, b in zip(boxes, bounds[:-1], bounds[1:])]
+    return low, high, slices
+
+
+def joint_action(action, agent_keys: tuple[str, ...], env_id: str) -> torch.Tensor:
+    """A two-arm task's dict action (a TensorDict: agent key -> ``[A_k]``) -> ``[A]``; a
+    missing agent or a plain tensor raise ``KeyError`` / ``TypeError`` naming them."""
+    if not isinstance(action, TensorDictBase):
+        raise TypeError(f"{env_id}: the action of a two-arm task is a dict with one entry per "
+                        f"agent {list(agent_keys)}, got a {type(action).__name__}")
+    missing = [k for k in agent_keys if k not in action.keys()]
+    if missing:
+        raise KeyError(f"{env_id}: the dict action has no entry for agent(s) {missing}; "
+                       f"agents: {list(agent_keys)}")
+    return torch.cat([action.get(k).reshape(-1) for k in agent_keys])  # [A]
