@@ -28,8 +28,8 @@ magnitude seen and the steps with a state entry beyond :data:`RUNAWAY_STATE` not
 the env's per-step warnings on non-finite actions are counted, not printed, unless
 ``--verbose``).
 
-The default run (10,000 steps of each of the three tasks) takes ~6.5 min on a 2-core AMD EPYC
-shared with other jobs (60 .. 130 steps/s). Under these actions PlugIn's plug soon drops (the
+The default run (10,000 steps of each of the three tasks) takes 6.5 .. 8 min on a 2-core AMD EPYC
+shared with other jobs (50 .. 130 steps/s). Under these actions PlugIn's plug soon drops (the
 task's ``fail``): its episodes last ~4 steps, SoftHard's ~36.
 
 The LAST line printed is one JSON object: ``{"tasks": {name: {"env_id", "steps", "episodes",
