@@ -167,7 +167,7 @@ def test_gripper_bad_input(layout):
 # -- registry ----------------------------------------------------------------------------------
 def test_registry(layout):
     assert set(TACTILE_PROJECTORS) == {
-        "mano_surface", "inspire_piezo", "fingertip_3axis", "gripper_gel_pad", "none"
+        "mano_surface", "inspire_piezo", "fingertip_3axis", "gripper_gel_pad", "cell_grid", "none"
     }  # fmt: skip
     surface = make_tactile_projector("mano_surface", layout=layout)
     torch.testing.assert_close(surface(torch.ones(2, 778)), torch.ones(2, 351))

@@ -44,6 +44,7 @@ TACTILE_SENSORS: tuple[str, ...] = (
     "inspire_piezo",  # Inspire RH56 piezoresistive arrays on fingers and palm
     "gripper_gel_pad",  # DM-Tac visuo-tactile gel pads on a parallel gripper
     "fingertip_3axis",  # DexBotic 3-axis fingertip sensors
+    "cell_grid",  # any array of pressure cells: named grids on hand regions (an embodiment file)
     "none",
 )
 
@@ -113,6 +114,9 @@ class Embodiment:
         tactile_hands: which hands carry tactile sensors (a subset of ``hands``).
         tactile_sensor: the sensor kind (one of :data:`TACTILE_SENSORS`).
         description: free text (the platform and the native layout).
+        tactile_options: keyword arguments of the sensor's projector
+            (:func:`ttp_rl.spaces.tactile_robot.embodiment_projector`), e.g. a ``cell_grid``
+            sensor's ``grids``; JSON-able.
 
     Vectors are batched: ``native [*B, native_dim]`` <-> ``unified [*B, 200]``; the float dtype
     and device are preserved.
@@ -125,6 +129,7 @@ class Embodiment:
     tactile_hands: tuple[str, ...]
     tactile_sensor: str
     description: str = ""
+    tactile_options: dict = field(default_factory=dict, hash=False)
     _index: torch.Tensor = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:

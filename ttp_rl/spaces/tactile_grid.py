@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ttp_rl.spaces.tactile import check_range, check_tensor
 from ttp_rl.spaces.taxels import TaxelLayout, group_uv
 
 __all__ = ["grid_to_taxel_weights"]
@@ -151,3 +152,58 @@ class _GridProjector(_Projector):
         out = np.zeros((*cells.shape[:-1], self.num_taxels), cells.dtype)  # [*B, 351]
         np.add.reduceat(terms, self._sparse_starts, axis=-1, out=out[..., slice(*self._span)])
         return torch.from_numpy(out)
+
+
+class CellGridProjector(_GridProjector):
+    """Any array of pressure cells laid out as named grids on hand regions -> taxels: the
+    sensor of an embodiment file (``tactile: {sensor: cell_grid, options: {grids: ...}}``).
+
+    Args:
+        layout: the taxel layout.
+
+    Keyword Args:
+        grids: name -> ``{"rows": int, "cols": int, "regions": [region, ...]}`` (regions of the
+            layout, :data:`~ttp_rl.spaces.taxels.REGION_NAMES`; one group's regions per grid),
+            in the order of the flat reading; no two grids may cover the same region.
+        full_scale: the raw reading that means full pressure; readings must lie in
+            ``[0, full_scale]`` and are divided by it.
+        validate: check values for NaN/inf and range (one host sync per call).
+    """
+
+    kind = "cell_grid"
+
+    def __init__(self, layout: TaxelLayout, *, grids: dict, full_scale: float = 1.0,
+                 validate: bool = True) -> None:
+        super().__init__(layout, validate=validate)
+        if not isinstance(grids, dict) or not grids:
+            raise ValueError(f"cell_grid: grids must be a non-empty mapping name -> {{rows, cols, "
+                             f"regions}}, got {grids!r}")
+        if not full_scale > 0:
+            raise ValueError(f"cell_grid: full_scale must be > 0, got {full_scale!r}")
+        self.full_scale = float(full_scale)
+        self._grids: list[tuple[str, int, int]] = []
+        for name, g in grids.items():
+            where = f"cell_grid: grids.{name}"
+            if not isinstance(g, dict) or set(g) != {"rows", "cols", "regions"}:
+                raise ValueError(f"{where}: expected {{rows, cols, regions}}, got {g!r}")
+            rows, cols, regions = g["rows"], g["cols"], g["regions"]
+            if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1
+                       for v in (rows, cols)):
+                raise ValueError(f"{where}: rows and cols must be ints >= 1, got {rows!r}, {cols!r}")
+            if isinstance(regions, str) or not regions:
+                raise ValueError(f"{where}.regions: expected a non-empty list, got {regions!r}")
+            try:
+                self._add_grid(layout, name, rows, cols, tuple(regions))
+            except (KeyError, ValueError) as e:
+                raise ValueError(f"{where}: {e}") from None
+        self.num_cells = sum(r * c for _, r, c in self._grids)
+        self._build_dense()
+
+    def forward(self, reading: torch.Tensor) -> torch.Tensor:
+        """``reading`` ``[*B, num_cells]`` (the grids flattened row-major, in order) ->
+        ``[*B, 351]``."""
+        check_tensor("reading", reading, (self.num_cells,), expected=f"[*B, {self.num_cells}]",
+                     finite=self.validate)
+        if self.validate:
+            check_range("reading", reading, 0.0, self.full_scale)
+        return self._project(reading / self.full_scale)

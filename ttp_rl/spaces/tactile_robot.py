@@ -14,6 +14,7 @@ kind                          reading                                       clas
 ``"inspire_piezo"``           Inspire RH56DFTP cell grids                   InspirePiezoProjector
 ``"fingertip_3axis"``         fingertip forces ``[*B, n_fingers, 3]`` (N)   FingertipForceProjector
 ``"gripper_gel_pad"``         pad indentation ``[*B, 2, H, W]`` (m)         GripperPadProjector
+``"cell_grid"``               named cell grids, flat ``[*B, cells]``        CellGridProjector
 ``"none"``                    (no sensor)                                   NoTactileSensor
 ============================  ============================================  =====================
 
@@ -32,6 +33,7 @@ from torch import nn
 
 from ttp_rl.spaces.tactile import check_range, check_tensor, saturate, vertices_to_taxels
 from ttp_rl.spaces.tactile_grid import (
+    CellGridProjector,
     _GridProjector,
     _numpy_ready,
     _Projector,
@@ -48,8 +50,10 @@ __all__ = [
     "FingertipForceProjector",
     "GripperPadProjector",
     "NoTactileSensor",
+    "CellGridProjector",
     "TACTILE_PROJECTORS",
     "make_tactile_projector",
+    "embodiment_projector",
 ]
 
 #: Inspire RH56DFTP tactile arrays: name -> (rows, cols, regions they cover). The order of this
@@ -327,6 +331,7 @@ TACTILE_PROJECTORS: dict[str, type[_Projector]] = {
         InspirePiezoProjector,
         FingertipForceProjector,
         GripperPadProjector,
+        CellGridProjector,
         NoTactileSensor,
     )
 }
@@ -357,3 +362,10 @@ def make_tactile_projector(kind: str, *, layout: TaxelLayout | None = None, **kw
 
         layout = load_taxel_layout()
     return TACTILE_PROJECTORS[kind](layout, **kwargs)
+
+
+def embodiment_projector(embodiment, *, layout: TaxelLayout | None = None) -> nn.Module:
+    """The projector of ``embodiment``'s sensor (an :class:`~ttp_rl.spaces.adapter.Embodiment`),
+    built with its ``tactile_options`` (e.g. a ``cell_grid`` sensor's grids)."""
+    return make_tactile_projector(embodiment.tactile_sensor, layout=layout,
+                                  **dict(embodiment.tactile_options))
