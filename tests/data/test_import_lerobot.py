@@ -1,0 +1,154 @@
+"""Native LeRobot datasets into the unified spaces: a gripper arm (AV1 video) and an
+Inspire-hand arm with cell-grid touch (PNG images, a custom embodiment file), written in native
+units by an independent v3.0 writer, imported, accepted by the checker, exact on the mapped dims,
+and trained on for a few steps."""
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from tests.data.native_lerobot import write_native_v3
+from ttp_rl.data import lerobot_format as lf
+from ttp_rl.data.check import check_dataset
+from ttp_rl.data.import_lerobot import EMBODIMENTS_DIR, import_lerobot
+from ttp_rl.data.import_lerobot import main as import_main
+from ttp_rl.data.reader import open_dataset
+
+ARM_HAND = {
+    "name": "test_import_arm_inspire", "hands": ["right"],
+    "fields": [
+        {"field": "arm", "slot": "arm_joint_position", "names": {"prefix": "j", "count": 6}},
+        {"field": "hand", "slot": "dexhand_position", "names": {"prefix": "h", "count": 6}}],
+    "tactile": {"sensor": "cell_grid", "hands": ["right"], "options": {
+        "full_scale": 1023,
+        "grids": {"index_tip": {"rows": 3, "cols": 3, "regions": ["index_tip"]},
+                  "palm": {"rows": 4, "cols": 6,
+                           "regions": ["palm_thenar", "palm_hypothenar", "palm_distal"]}}}},
+}
+
+
+def _vec(dim):
+    return {"dtype": "float32", "shape": [dim], "names": [f"d{i}" for i in range(dim)]}
+
+
+@pytest.fixture(scope="module")
+def gripper_source(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    feats = {"observation.state": _vec(14), "action": _vec(14),
+             "observation.images.front": {"dtype": "video", "shape": [32, 32, 3],
+                                          "names": ["height", "width", "channels"]}}
+    eps = [{"task": f"pick the {c} cube",
+            "columns": {"observation.state": rng.normal(size=(T, 14)).astype(np.float32),
+                        "action": rng.normal(size=(T, 14)).astype(np.float32),
+                        "observation.images.front": rng.integers(0, 255, (T, 32, 32, 3), np.uint8)}}
+           for c, T in (("red", 20), ("blue", 24))]
+    return write_native_v3(tmp_path_factory.mktemp("native") / "gripper", fps=10, features=feats,
+                           episodes=eps), eps
+
+
+@pytest.fixture(scope="module")
+def hand_source(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("native")
+    emb_file = tmp / "arm_inspire.yaml"
+    emb_file.write_text(yaml.safe_dump(ARM_HAND))
+    rng = np.random.default_rng(1)
+    feats = {"observation.state": _vec(12), "action": _vec(12),
+             "observation.tactile.grid": _vec(33),
+             "observation.images.wrist": {"dtype": "image", "shape": [16, 16, 3],
+                                          "names": ["height", "width", "channels"]}}
+    eps = [{"task": "peel the cucumber",
+            "columns": {"observation.state": rng.normal(size=(T, 12)).astype(np.float32),
+                        "action": rng.normal(size=(T, 12)).astype(np.float32),
+                        "observation.tactile.grid": rng.integers(0, 1024, (T, 33)).astype(np.float32),
+                        "observation.images.wrist": rng.integers(0, 255, (T, 16, 16, 3), np.uint8)}}
+           for T in (18, 22)]
+    return write_native_v3(tmp / "hand", fps=20, features=feats, episodes=eps), eps, emb_file
+
+
+def test_a_gripper_arm_with_av1_video(gripper_source, tmp_path):
+    src, eps = gripper_source
+    dst = import_lerobot(src, tmp_path / "ttp", embodiment="franka_gripper")
+    assert check_dataset(dst) == []
+    from ttp_rl.spaces.embodiments import get_embodiment
+
+    emb, ds = get_embodiment("franka_gripper"), open_dataset(dst)
+    assert [ds.task(i) for i in range(2)] == ["pick the red cube", "pick the blue cube"]
+    for i, ep in enumerate(eps):
+        cols = ds.columns(i)
+        for key in ("observation.state", "action"):  # exact on the mapped dims
+            assert torch.equal(emb.from_unified(cols[key]), torch.from_numpy(ep["columns"][key]))
+        assert torch.equal(cols[lf.STATE_MASK], emb.state_mask().expand(len(cols[lf.STATE]), -1))
+        assert not cols[lf.TACTILE_AVAILABLE].any()  # no tactile feature given: none available
+        frames = ds.frames_numpy(i, lf.image_feature("front"))
+        assert frames.shape == (len(cols[lf.STATE]), 32, 32, 3)
+
+
+def test_an_inspire_arm_with_cell_grid_touch_and_its_own_embodiment(hand_source, tmp_path):
+    src, eps, emb_file = hand_source
+    dst = tmp_path / "ttp"
+    assert import_main([str(src), str(dst), "--embodiment", str(emb_file),
+                        "--tactile", "right=observation.tactile.grid"]) == 0
+    assert check_dataset(dst) == []
+    stored = yaml.safe_load((dst / EMBODIMENTS_DIR / "test_import_arm_inspire.yaml").read_text())
+    assert stored["tactile"]["options"]["grids"] == ARM_HAND["tactile"]["options"]["grids"]
+    from ttp_rl.spaces.embodiments import get_embodiment
+    from ttp_rl.spaces.tactile_robot import embodiment_projector
+
+    emb = get_embodiment("test_import_arm_inspire")
+    proj, ds = embodiment_projector(emb), open_dataset(dst)
+    for i, ep in enumerate(eps):
+        cols = ds.columns(i)
+        assert torch.equal(emb.from_unified(cols[lf.STATE]),
+                           torch.from_numpy(ep["columns"]["observation.state"]))
+        want = proj(torch.from_numpy(ep["columns"]["observation.tactile.grid"]))
+        torch.testing.assert_close(cols[lf.TACTILE_RIGHT], want)
+        assert cols[lf.TACTILE_AVAILABLE][:, 1].all() and not cols[lf.TACTILE_AVAILABLE][:, 0].any()
+        assert ds.frames_numpy(i, lf.image_feature("wrist")).shape[1:] == (16, 16, 3)
+    _train_a_few_steps(dst)
+
+
+def _train_a_few_steps(root):
+    from ttp_rl.data.samples import TactileChunkDataset, collate_batch
+    from ttp_rl.modules import TTPConfig, make_ttp_policy
+    from ttp_rl.objectives.flow_matching import FlowMatchingLoss
+    from ttp_rl.train.trainer import train
+
+    config = TTPConfig.tiny(width=32, expert_width=16, depth=2, heads=2, image_size=16,
+                            patch_size=8, chunk=4, history=2, max_text_len=24, mpg_projections=8)
+    ds = TactileChunkDataset(root, chunk=4, history=2, stride=2, image_size=(16, 16),
+                             val_fraction=0.0)
+    policy = make_ttp_policy(config)
+    loss = FlowMatchingLoss(policy)
+    optim = torch.optim.AdamW(policy.parameters(), lr=1e-3)
+    before = [p.detach().clone() for p in policy.parameters()]
+
+    def batches(start):
+        g = torch.Generator().manual_seed(start)
+        while True:
+            idx = torch.randint(len(ds), (4,), generator=g).tolist()
+            yield collate_batch([ds[j] for j in idx])
+
+    result = train(model=policy, loss_module=loss, optimizer=optim, scheduler=None,
+                   batches=batches, total_steps=3, progress=False)
+    assert result.steps == 3 and all(np.isfinite(r["loss_action"]) for r in result.history)
+    assert any(not torch.equal(a, b) for a, b in zip(before, policy.parameters()))
+
+
+def test_bad_imports_are_refused_naming_the_key(gripper_source, hand_source, tmp_path, capsys):
+    src, _ = gripper_source
+    with pytest.raises(ValueError, match=r"key observation.state: shape \[20, 14\], expected "
+                                         r"\[T, 19\] \(embodiment 'franka_inspire'"):
+        import_lerobot(src, tmp_path / "a", embodiment="franka_inspire")
+    assert not (tmp_path / "a").exists()  # nothing half-written under the name
+    with pytest.raises(ValueError, match=r"key observation.tactile.right: no such feature"):
+        import_lerobot(src, tmp_path / "b", embodiment="franka_gripper",
+                       tactile={"right": "observation.tactile.right"})
+    with pytest.raises(ValueError, match=r"embodiment 'libero' has no sensor on the right hand"):
+        import_lerobot(src, tmp_path / "c", embodiment="libero", tactile={"right": "action"})
+    hand, _, emb_file = hand_source
+    assert import_main([str(hand), str(tmp_path / "d"), "--embodiment", str(emb_file),
+                        "--tactile", "right=observation.state"]) == 1
+    assert "key observation.state: reading: expected shape [*B, 33]" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
