@@ -246,6 +246,11 @@ class TactileDataset:
         start = int(rows[0]) if rows.size else 0
         return table.slice(start, int(rows.size))
 
+    def episode_table(self, episode: int) -> pa.Table:
+        """The episode's rows of its data file: every column, unconverted (e.g. a native
+        dataset's PNG image features)."""
+        return self._episode_table(self.episodes[episode])
+
     def numpy_columns(
         self, episode: int, names: Iterable[str] | None = None, *, validate: bool = True
     ) -> dict[str, np.ndarray]:
