@@ -3,6 +3,8 @@ Inspire-hand arm with cell-grid touch (PNG images, a custom embodiment file), wr
 units by an independent v3.0 writer, imported, accepted by the checker, exact on the mapped dims,
 and trained on for a few steps."""
 
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -152,3 +154,35 @@ def test_bad_imports_are_refused_naming_the_key(gripper_source, hand_source, tmp
     assert "key observation.state: reading: expected shape [*B, 33]" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
 
+
+
+def test_training_samples_straight_from_the_native_dataset(gripper_source, tmp_path):
+    from ttp_rl.data.samples import TactileChunkDataset
+
+    src, eps = gripper_source
+    with pytest.raises(ValueError, match=r"a native LeRobot dataset .*native=\{'embodiment': NAME\}"):
+        TactileChunkDataset(src, chunk=4, history=2, stride=2, image_size=(16, 16),
+                            cache_dir=tmp_path / "c0")
+    ds = TactileChunkDataset(src, chunk=4, history=2, stride=2, image_size=(16, 16),
+                             val_fraction=0.0, cache_dir=tmp_path / "c1",
+                             native={"embodiment": "franka_gripper"})
+    sample = ds[0]
+    from ttp_rl import keys
+    from ttp_rl.spaces.embodiments import get_embodiment
+
+    emb = get_embodiment("franka_gripper")
+    state = sample.get(keys.STATE_KEY)  # [200], the first frame's
+    assert torch.equal(emb.from_unified(state), torch.from_numpy(eps[0]["columns"]["observation.state"][0]))
+    assert not sample.get(keys.TACTILE_AVAILABLE_KEY).any()
+    assert not list(src.glob(".ttp_rl_cache"))  # the source folder is left as it was
+
+
+def test_a_custom_embodiment_travels_with_the_dataset(hand_source, tmp_path):
+    import subprocess
+
+    src, _, emb_file = hand_source
+    dst = import_lerobot(src, tmp_path / "ttp", embodiment=str(emb_file),
+                         tactile={"right": "observation.tactile.grid"})
+    proc = subprocess.run([sys.executable, "-m", "ttp_rl.data.check", str(dst)],
+                          capture_output=True, text=True, timeout=300)  # a fresh process
+    assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -79,7 +79,10 @@ def content_key(dataset: TactileDataset, *, image_size: tuple[int, int], cameras
             if path.is_file():
                 st = path.stat()
                 h.update(f"{path.relative_to(dataset.root)}:{st.st_size}:{st.st_mtime_ns}\n".encode())
-    h.update(json.dumps([CACHE_FORMAT_VERSION, list(image_size), cameras]).encode())
+    # a native dataset's view adds its mapping (ttp_rl.data.native)
+    tag = getattr(dataset, "cache_tag", None)
+    h.update(json.dumps([CACHE_FORMAT_VERSION, list(image_size), cameras, *([tag] if tag else [])])
+             .encode())
     return h.hexdigest()[:24]
 
 

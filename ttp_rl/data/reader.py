@@ -133,6 +133,17 @@ class TactileDataset:
         self.episodes = self._load_episodes()
         self.num_frames = sum(e.length for e in self.episodes)
         self._table_cache: tuple[Path, pa.Table] | None = None
+        self._register_embodiments()
+
+    def _register_embodiments(self) -> None:
+        """Register the embodiment files the dataset carries (``meta/embodiments/*.yaml``,
+        written by the importer for an embodiment that is not built in)."""
+        folder = self.root / "meta" / "embodiments"
+        if folder.is_dir():
+            from ttp_rl.spaces.embodiments import load_embodiment
+
+            for path in sorted(folder.glob("*.yaml")):
+                load_embodiment(path)
 
     # -- metadata -------------------------------------------------------------------------------
     def _load_tasks(self) -> dict[int, str]:

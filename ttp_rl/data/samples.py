@@ -38,7 +38,9 @@ from tensordict import NonTensorStack, TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torch.utils.data import DataLoader, Dataset
 
+from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.cache import FrameCache, open_frame_cache
+from ttp_rl.data.native import NativeView, is_native
 from ttp_rl.data.reader import open_dataset
 from ttp_rl.keys import (
     ACTION_CHUNK_KEY,
@@ -118,6 +120,9 @@ class TactileChunkDataset(Dataset):
         cache_dir: where the frame cache lives (default ``<root>/.ttp_rl_cache``).
         seed: seed of the split and the subset.
         skip_bad_episodes: leave out (and log) corrupt episodes instead of raising.
+        native: the dataset is a native LeRobot one, read through
+            :class:`~ttp_rl.data.native.NativeView` with these keyword arguments
+            (``embodiment``, and optionally ``state``, ``action``, ``tactile``).
     """
 
     def __init__(
@@ -136,6 +141,7 @@ class TactileChunkDataset(Dataset):
         cache_dir: str | os.PathLike | None = None,
         seed: int = 0,
         skip_bad_episodes: bool = False,
+        native: Mapping[str, object] | None = None,
     ) -> None:
         for name, v in (("chunk", chunk), ("history", history), ("stride", stride)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -146,6 +152,14 @@ class TactileChunkDataset(Dataset):
         self.split = split
         self.normalizer = normalizer
         dataset = open_dataset(root)
+        if native is not None:  # a native dataset, mapped on the fly (ttp_rl.data.native)
+            dataset = NativeView(dataset, **native)
+        elif is_native(dataset):
+            raise ValueError(
+                f"{dataset.root}: a native LeRobot dataset (no {lf.STATE_MASK}, {lf.ACTION_MASK} "
+                f"or {lf.TACTILE_AVAILABLE}): name its embodiment, native={{'embodiment': NAME}} "
+                "(the recipes' data.embodiment=NAME), or import it with python -m "
+                "ttp_rl.data.import_lerobot")
         self._cache_args = {
             "image_size": self.image_size,
             "cameras": list(cameras) if cameras is not None else None,
