@@ -159,6 +159,34 @@ def _summary(m: dict) -> str:
     return "\n".join(rows)
 
 
+def _own_dataset(d: DictConfig) -> Path:
+    """``data.path``: a LeRobot dataset of the user's robot (checked first)."""
+    from ttp_rl.data.check import check_dataset
+
+    root = Path(d.path).expanduser()
+    if not root.is_dir():
+        raise SystemExit(f"data.path={str(root)!r}: no such directory (expected a LeRobot dataset)")
+    problems = check_dataset(root, native=_native(d))
+    if problems:
+        lines = "\n  ".join(str(p) for p in problems[:20])
+        raise SystemExit(f"data.path={str(root)!r} fails the dataset check:\n  {lines}")
+    return root
+
+
+def _native(d: DictConfig) -> dict | None:
+    """``data.embodiment`` (+ ``data.tactile``): the mapping of a native-space dataset."""
+    if d.get("embodiment") is None:
+        return None
+    tactile = OmegaConf.to_container(d.tactile, resolve=True) if d.get("tactile") else {}
+    return {"embodiment": str(d.embodiment), "tactile": tactile}
+
+
+def _write_metrics(run_dir: Path, metrics: dict) -> None:
+    tmp = run_dir / "metrics.json.tmp"
+    tmp.write_text(json.dumps(metrics, indent=2))
+    os.replace(tmp, run_dir / "metrics.json")
+
+
 def run(cfg: DictConfig) -> dict:
     """Post-train and evaluate from a composed config; returns the metrics.json content."""
     t0 = time.perf_counter()
@@ -197,20 +225,25 @@ def run(cfg: DictConfig) -> dict:
     # 1. initialisation (may run a short pre-training) and demos
     checkpoint, init = resolve_init(cfg)
     t_demo = time.perf_counter()
-    root, reused = ensure_demos(spec.name, episodes=cfg.demos.episodes, seed=cfg.demos.seed,
-                                env_kwargs=env_kwargs(task, rgb=True, history=0, stride=1),
-                                expert_kwargs=_expert_kwargs(task),
-                                cache_dir=cfg.demos.cache_dir)
+    own = d.get("path") is not None  # your own robot's dataset: no demos, no simulator
+    if own:
+        root, reused = _own_dataset(d), True
+    else:
+        root, reused = ensure_demos(spec.name, episodes=cfg.demos.episodes, seed=cfg.demos.seed,
+                                    env_kwargs=env_kwargs(task, rgb=True, history=0, stride=1),
+                                    expert_kwargs=_expert_kwargs(task),
+                                    cache_dir=cfg.demos.cache_dir)
     demo_s = time.perf_counter() - t_demo
 
     # 2. data and model
     config = model_config(cfg)
-    if config.image_size != task.camera_size:
+    if not own and config.image_size != task.camera_size:
         raise SystemExit(f"task.camera_size={task.camera_size!r} must equal the model's "
                          f"image_size={config.image_size!r} (frames are not resized in the env)")
     ds = TactileChunkDataset(root, split="train", chunk=d.chunk, history=d.history,
                              stride=d.stride, val_fraction=d.val_fraction,
-                             image_size=(config.image_size, config.image_size), seed=cfg.seed)
+                             image_size=(config.image_size, config.image_size), seed=cfg.seed,
+                             native=_native(d) if own else None)
     dims = delta_dims(bool(d.delta_actions))
     norms = {"state": fit_state_normalizer(ds, mode=d.normalization),
              "action": _fit_chunk_normalizer(ds, dims, d.normalization)}
@@ -249,8 +282,9 @@ def run(cfg: DictConfig) -> dict:
     kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride)
     # the cameras render only at the policy's queries (the same inputs, much cheaper here)
     kwargs["image_every"] = int(e.replan_interval or d.chunk)
-    actor = actor_state(task=spec.name, embodiment=spec.embodiment, tactile=bool(cfg.tactile),
-                        replan_interval=e.replan_interval, delta_dims=dims, env_kwargs=kwargs)
+    actor = None if own else actor_state(  # an own robot has no env to act in here
+        task=spec.name, embodiment=spec.embodiment, tactile=bool(cfg.tactile),
+        replan_interval=e.replan_interval, delta_dims=dims, env_kwargs=kwargs)
     try:
         result = train(model=policy, loss_module=loss, optimizer=optimizer, scheduler=scheduler,
                        batches=batches, total_steps=sized.steps, dist_info=info,
@@ -262,6 +296,18 @@ def run(cfg: DictConfig) -> dict:
     except TrainingDiverged as err:
         raise SystemExit(f"training stopped: {err}") from None
     policy.eval()
+    train_metrics = {"steps": result.steps, "wall_s": result.wall_s, "budget": sized.as_dict(),
+                     "last": result.history[-1] if result.history else None}
+    if own:  # no simulator of the user's robot: trained, not evaluated
+        metrics = {"data": {"path": str(root), "native": _native(d), "episodes": len(ds.episodes),
+                            "samples": len(ds)},
+                   "init": init, "tactile": bool(cfg.tactile), "precision": precision.as_dict(),
+                   "train": train_metrics, "evaluated": False,
+                   "wall_s": time.perf_counter() - t0}
+        _write_metrics(run_dir, metrics)
+        print(f"post-trained on {root} ({len(ds.episodes)} episodes, {result.steps} steps; not "
+              f"evaluated: no simulator of this robot)\nrun directory: {run_dir}")
+        return metrics
 
     # 3. evaluation, ID and OOD, on unseen episodes
     n = int(e.episodes_per_split)
@@ -304,14 +350,11 @@ def run(cfg: DictConfig) -> dict:
         "init": init, "tactile": bool(cfg.tactile), "precision": precision.as_dict(),
         "demos": {"path": str(root), "reused": reused, "episodes": len(ds.episodes),
                   "samples": len(ds), "collect_s": demo_s},
-        "train": {"steps": result.steps, "wall_s": result.wall_s, "budget": sized.as_dict(),
-                  "last": result.history[-1] if result.history else None},
+        "train": train_metrics,
         "eval_s": eval_s, "eval_seed": int(e.seed), "replan_interval": e.replan_interval,
         "delta_actions": bool(d.delta_actions),
     }
-    tmp = run_dir / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=2))
-    os.replace(tmp, run_dir / "metrics.json")
+    _write_metrics(run_dir, metrics)
     print(_summary(metrics))
     print(f"run directory: {run_dir}")
     return metrics

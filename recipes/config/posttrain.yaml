@@ -42,6 +42,13 @@ data:
   val_fraction: 0.0
   normalization: quantile
   delta_actions: true  # eef position / rotation chunks relative to the current state (openpi)
+  # Your own robot: a LeRobot dataset to post-train on instead of the task's scripted demos
+  # (checked first; not evaluated: there is no simulator of your robot here). A dataset in
+  # native units needs its embodiment (a registered name or an embodiment file, .yaml) and, for
+  # touch, hand -> native tactile feature (e.g. {right: observation.tactile.grid}).
+  path: null
+  embodiment: null
+  tactile: {}
 
 train:
   steps: 600

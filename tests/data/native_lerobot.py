@@ -102,3 +102,43 @@ def write_native_v3(root: Path, *, fps: int, features: dict, episodes: list[dict
         info["features"][k]["info"] = {"video.codec": "av1", "video.fps": fps}
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=2))
     return root
+
+
+#: an arm with an Inspire-style 6-DoF hand and a cell-grid skin, described by an embodiment file
+ARM_HAND = {
+    "name": "test_arm_inspire", "hands": ["right"],
+    "fields": [
+        {"field": "arm", "slot": "arm_joint_position", "names": {"prefix": "j", "count": 6}},
+        {"field": "hand", "slot": "dexhand_position", "names": {"prefix": "h", "count": 6}}],
+    "tactile": {"sensor": "cell_grid", "hands": ["right"], "options": {
+        "full_scale": 1023,
+        "grids": {"index_tip": {"rows": 3, "cols": 3, "regions": ["index_tip"]},
+                  "palm": {"rows": 4, "cols": 6,
+                           "regions": ["palm_thenar", "palm_hypothenar", "palm_distal"]}}}},
+}
+
+
+def _vec(dim: int) -> dict:
+    return {"dtype": "float32", "shape": [dim], "names": [f"d{i}" for i in range(dim)]}
+
+
+def arm_hand_source(tmp: Path, *, lengths=(18, 22), name: str = "test_arm_inspire"):
+    """A native dataset of :data:`ARM_HAND` (12-D state / action, 33 cells of touch, a PNG
+    wrist camera) and its embodiment file: ``(root, episodes, embodiment_file)``."""
+    import yaml
+
+    emb_file = Path(tmp) / f"{name}.yaml"
+    emb_file.write_text(yaml.safe_dump({**ARM_HAND, "name": name}))
+    rng = np.random.default_rng(1)
+    feats = {"observation.state": _vec(12), "action": _vec(12),
+             "observation.tactile.grid": _vec(33),
+             "observation.images.wrist": {"dtype": "image", "shape": [16, 16, 3],
+                                          "names": ["height", "width", "channels"]}}
+    eps = [{"task": "peel the cucumber", "columns": {
+        "observation.state": rng.normal(size=(T, 12)).astype(np.float32),
+        "action": rng.normal(size=(T, 12)).astype(np.float32),
+        "observation.tactile.grid": rng.integers(0, 1024, (T, 33)).astype(np.float32),
+        "observation.images.wrist": rng.integers(0, 255, (T, 16, 16, 3), np.uint8)}}
+        for T in lengths]
+    root = write_native_v3(Path(tmp) / "hand", fps=20, features=feats, episodes=eps)
+    return root, eps, emb_file

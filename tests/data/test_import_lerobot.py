@@ -10,24 +10,12 @@ import pytest
 import torch
 import yaml
 
-from tests.data.native_lerobot import write_native_v3
+from tests.data.native_lerobot import ARM_HAND, arm_hand_source, write_native_v3
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.check import check_dataset
 from ttp_rl.data.import_lerobot import EMBODIMENTS_DIR, import_lerobot
 from ttp_rl.data.import_lerobot import main as import_main
 from ttp_rl.data.reader import open_dataset
-
-ARM_HAND = {
-    "name": "test_import_arm_inspire", "hands": ["right"],
-    "fields": [
-        {"field": "arm", "slot": "arm_joint_position", "names": {"prefix": "j", "count": 6}},
-        {"field": "hand", "slot": "dexhand_position", "names": {"prefix": "h", "count": 6}}],
-    "tactile": {"sensor": "cell_grid", "hands": ["right"], "options": {
-        "full_scale": 1023,
-        "grids": {"index_tip": {"rows": 3, "cols": 3, "regions": ["index_tip"]},
-                  "palm": {"rows": 4, "cols": 6,
-                           "regions": ["palm_thenar", "palm_hypothenar", "palm_distal"]}}}},
-}
 
 
 def _vec(dim):
@@ -51,21 +39,7 @@ def gripper_source(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def hand_source(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("native")
-    emb_file = tmp / "arm_inspire.yaml"
-    emb_file.write_text(yaml.safe_dump(ARM_HAND))
-    rng = np.random.default_rng(1)
-    feats = {"observation.state": _vec(12), "action": _vec(12),
-             "observation.tactile.grid": _vec(33),
-             "observation.images.wrist": {"dtype": "image", "shape": [16, 16, 3],
-                                          "names": ["height", "width", "channels"]}}
-    eps = [{"task": "peel the cucumber",
-            "columns": {"observation.state": rng.normal(size=(T, 12)).astype(np.float32),
-                        "action": rng.normal(size=(T, 12)).astype(np.float32),
-                        "observation.tactile.grid": rng.integers(0, 1024, (T, 33)).astype(np.float32),
-                        "observation.images.wrist": rng.integers(0, 255, (T, 16, 16, 3), np.uint8)}}
-           for T in (18, 22)]
-    return write_native_v3(tmp / "hand", fps=20, features=feats, episodes=eps), eps, emb_file
+    return arm_hand_source(tmp_path_factory.mktemp("native"), name="test_import_arm_inspire")
 
 
 def test_a_gripper_arm_with_av1_video(gripper_source, tmp_path):
@@ -186,3 +160,19 @@ def test_a_custom_embodiment_travels_with_the_dataset(hand_source, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "ttp_rl.data.check", str(dst)],
                           capture_output=True, text=True, timeout=300)  # a fresh process
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_the_checker_on_a_native_dataset(gripper_source, hand_source, capsys):
+    from ttp_rl.data.check import main as check_main
+
+    src, _ = gripper_source
+    problems = check_dataset(src)
+    assert len(problems) == 1  # one line, saying what to pass
+    assert "a native LeRobot dataset" in str(problems[0]) and "pass --embodiment NAME" in str(problems[0])
+    assert check_main([str(src)]) == 1
+    assert check_main([str(src), "--embodiment", "franka_gripper"]) == 0
+    assert check_main([str(src), "--embodiment", "franka_inspire"]) == 1  # 14 dims, not 19
+    assert "expected [T, 19] (embodiment 'franka_inspire'" in capsys.readouterr().out
+    hand, _, emb_file = hand_source
+    assert check_main([str(hand), "--embodiment", str(emb_file),
+                       "--tactile", "right=observation.tactile.grid"]) == 0

@@ -65,3 +65,27 @@ def test_end_to_end_soft_hard(tmp_path):
     assert again["checkpoint"]["tactile"] is True and again["checkpoint"]["replan_interval"] == 12
     assert again["splits"]["ood"]["env_id"] == "SoftHardOOD-v1"
     assert again["splits"]["ood"]["per_episode"][0]["steps"] <= 110  # the run's episode length
+
+
+@pytest.mark.slow
+def test_your_own_robot_from_a_native_dataset_and_an_embodiment_file(tmp_path):
+    """data.path + data.embodiment (a YAML file) + data.tactile: post-trained, not evaluated."""
+    sys.path.insert(0, str(ROOT))
+    from tests.data.native_lerobot import arm_hand_source
+
+    src, eps, emb_file = arm_hand_source(tmp_path, lengths=(30, 34), name="test_recipe_arm")
+    cfg = _compose(f"run_dir={tmp_path / 'run'}", f"data.path={src}",
+                   f"data.embodiment={emb_file}", "+data.tactile.right=observation.tactile.grid",
+                   "data.chunk=8", "data.history=2", "data.stride=2", "train.steps=3",
+                   "train.batch_size=4", "init=none")
+    m = posttrain.run(cfg)
+    assert m["evaluated"] is False and m["train"]["steps"] == 3
+    assert m["data"]["native"] == {"embodiment": str(emb_file),
+                                   "tactile": {"right": "observation.tactile.grid"}}
+    assert m["data"]["episodes"] == 2
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(emb_file.read_text().replace("dexhand_position", "dexhand_positon"))
+    with pytest.raises(SystemExit, match=r"bad.yaml: fields\[1\]\.slot: unknown slot "
+                                         r"'dexhand_positon'"):
+        posttrain.run(_compose(f"run_dir={tmp_path / 'run2'}", f"data.path={src}",
+                               f"data.embodiment={bad}", "train.steps=1", "init=none"))

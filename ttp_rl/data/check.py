@@ -44,7 +44,7 @@ def _split_error(err: Exception, default_file: str) -> Problem:
     return Problem(default_file, text)
 
 
-def _schema_problems(ds: TactileDataset) -> list[Problem]:
+def _schema_problems(ds: TactileDataset, *, need_stats: bool = True) -> list[Problem]:
     info = str(ds.root / lf.INFO_PATH)
     out = []
     standard = lf.tactile_features(cameras={}, mano_sides=lf.TACTILE_BY_HAND)
@@ -63,7 +63,7 @@ def _schema_problems(ds: TactileDataset) -> list[Problem]:
     for field, value in (("total_episodes", len(ds)), ("total_frames", ds.num_frames), ("total_tasks", len(ds.tasks))):
         if field in ds.info and int(ds.info[field]) != value:
             out.append(Problem(info, f"{field} is {ds.info[field]}, the metadata holds {value}"))
-    if not (ds.root / lf.STATS_PATH).exists():
+    if need_stats and not (ds.root / lf.STATS_PATH).exists():
         out.append(Problem(str(ds.root / lf.STATS_PATH), "missing"))
     return out
 
@@ -137,7 +137,8 @@ def _video_problems(ds: TactileDataset, decode: bool) -> list[Problem]:
     return out
 
 
-def check_dataset(root: str | os.PathLike, *, decode: bool = False) -> list[Problem]:
+def check_dataset(root: str | os.PathLike, *, decode: bool = False,
+                  native: dict | None = None) -> list[Problem]:
     """Every problem found in the dataset at ``root`` (empty when clean).
 
     Args:
@@ -145,13 +146,30 @@ def check_dataset(root: str | os.PathLike, *, decode: bool = False) -> list[Prob
 
     Keyword Args:
         decode: also decode every video frame (slower; frame counts are always checked).
+        native: the dataset is a native LeRobot one: check it as read through
+            :class:`~ttp_rl.data.native.NativeView` with these keyword arguments
+            (``embodiment``, optionally ``state``, ``action``, ``tactile``). A native dataset
+            checked without it is one problem saying what to pass.
     """
+    from ttp_rl.data.native import NativeView, is_native
+
     root = Path(root)
     try:
-        ds = open_dataset(root)
-    except (FileNotFoundError, ValueError) as err:
-        return [_split_error(err, str(root / lf.INFO_PATH))]
-    problems = _schema_problems(ds)
+        ds = source = open_dataset(root)
+        if native is not None:
+            ds = NativeView(source, **native)
+    except (FileNotFoundError, ValueError, KeyError) as err:
+        return [_split_error(err if not isinstance(err, KeyError) else ValueError(err.args[0]),
+                             str(root / lf.INFO_PATH))]
+    if native is None and is_native(ds):
+        dims = lf.feature_shape(ds.features[lf.STATE]) if lf.STATE in ds.features else None
+        return [Problem(str(root / lf.INFO_PATH), f"a native LeRobot dataset (no {lf.STATE_MASK}, "
+                        f"{lf.ACTION_MASK} or {lf.TACTILE_AVAILABLE}; {lf.STATE} {dims}): pass "
+                        "--embodiment NAME (a registered name or an embodiment file, .yaml) to "
+                        "check it through that robot's adapter, or import it with python -m "
+                        "ttp_rl.data.import_lerobot")]
+    # a native dataset's stats.json (if any) is of its native space: the unified one's are fit
+    problems = _schema_problems(ds, need_stats=native is None)
     from ttp_rl.spaces.embodiments import get_embodiment
 
     bad_files: set[Path] = set()
@@ -179,7 +197,7 @@ def check_dataset(root: str | os.PathLike, *, decode: bool = False) -> list[Prob
         problems += lf.column_problems(cols, features, file=file, episode=ep, length=meta.length)
         problems += _bookkeeping(cols, ds, ep, offset, file)
         offset += meta.length
-    problems += _video_problems(ds, decode)
+    problems += _video_problems(source, decode)  # the files on disk (a view decodes them)
     return problems
 
 
@@ -187,8 +205,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ttp_rl.data.check", description="Check a ttp_rl LeRobot dataset.")
     parser.add_argument("root", help="the dataset folder (holding meta/info.json)")
     parser.add_argument("--decode", action="store_true", help="decode every video frame too")
+    parser.add_argument("--embodiment", default=None,
+                        help="a native LeRobot dataset's embodiment (a registered name or an "
+                             "embodiment file, .yaml): check it as mapped into the unified spaces")
+    parser.add_argument("--tactile", action="append", default=[], metavar="HAND=FEATURE",
+                        help="with --embodiment: the native tactile feature of a hand")
     args = parser.parse_args(argv)
-    problems = check_dataset(args.root, decode=args.decode)
+    native = None
+    if args.embodiment is not None:
+        tactile = dict(t.split("=", 1) for t in args.tactile if "=" in t)
+        if len(tactile) != len(args.tactile):
+            parser.error(f"--tactile {args.tactile}: expected HAND=FEATURE")
+        native = {"embodiment": args.embodiment, "tactile": tactile}
+    problems = check_dataset(args.root, decode=args.decode, native=native)
     for p in problems:
         sys.stdout.write(f"{p}\n")
     if problems:
