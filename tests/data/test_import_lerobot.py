@@ -15,6 +15,7 @@ from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.check import check_dataset
 from ttp_rl.data.import_lerobot import EMBODIMENTS_DIR, import_lerobot
 from ttp_rl.data.import_lerobot import main as import_main
+from ttp_rl.data.native import native_view
 from ttp_rl.data.reader import open_dataset
 
 
@@ -176,3 +177,40 @@ def test_the_checker_on_a_native_dataset(gripper_source, hand_source, capsys):
     hand, _, emb_file = hand_source
     assert check_main([str(hand), "--embodiment", str(emb_file),
                        "--tactile", "right=observation.tactile.grid"]) == 0
+
+
+def test_unified_vectors_without_masks_as_lerobot_0_4_writes_them(tmp_path):
+    """The issue's dataset: 200-D state / action and ttp_rl's two [351] touch features written by
+    LeRobot itself, without masks, availability or an embodiment: refused in one line saying to
+    pass --embodiment; accepted with it; a value on a dim the embodiment lacks is named."""
+    from ttp_rl.data.check import main as check_main
+    from ttp_rl.spaces.embodiments import get_embodiment
+
+    emb = get_embodiment("franka_inspire")
+    rng = np.random.default_rng(2)
+    T = 16
+    unified = np.zeros((T, 200), np.float32)
+    unified[:, emb.unified_index().numpy()] = rng.normal(size=(T, emb.native_dim))
+    feats = {"observation.state": _vec(200), "action": _vec(200),
+             lf.TACTILE_LEFT: _vec(351), lf.TACTILE_RIGHT: _vec(351),
+             "observation.images.ego": {"dtype": "image", "shape": [16, 16, 3],
+                                        "names": ["height", "width", "channels"]}}
+    touch = rng.uniform(size=(T, 351)).astype(np.float32)
+    cols = {"observation.state": unified, "action": unified, lf.TACTILE_LEFT: touch,
+            lf.TACTILE_RIGHT: touch, "observation.images.ego": rng.integers(0, 255, (T, 16, 16, 3),
+                                                                             np.uint8)}
+    src = write_native_v3(tmp_path / "lerobot", fps=10, features=feats,
+                          episodes=[{"task": "wipe the vase", "columns": cols}])
+    problems = check_dataset(src)
+    assert len(problems) == 1 and "pass --embodiment NAME" in str(problems[0])
+    assert check_main([str(src), "--embodiment", "franka_inspire"]) == 0
+    view_cols = native_view(src, embodiment="franka_inspire").numpy_columns(0)
+    assert view_cols[lf.TACTILE_AVAILABLE].all()  # both touch features exist
+    assert np.array_equal(view_cols[lf.STATE], unified)
+    stray = unified.copy()
+    stray[3, 199] = 1.0
+    bad = write_native_v3(tmp_path / "stray", fps=10, features=feats,
+                          episodes=[{"task": "wipe", "columns": {**cols, "observation.state": stray}}])
+    (p,) = check_dataset(bad, native={"embodiment": "franka_inspire"})
+    assert "episode 0 frame 3 key observation.state: a 200-dim (unified) vector with values on " \
+           "dims [199]" in str(p)

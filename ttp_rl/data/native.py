@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from ttp_rl.data import lerobot_format as lf
-from ttp_rl.keys import HAND_NAMES, NUM_TAXELS
+from ttp_rl.keys import ACTION_DIM, HAND_NAMES, NUM_TAXELS
 
 __all__ = ["NativeView", "native_view", "is_native"]
 
@@ -54,7 +54,11 @@ class NativeView:
         embodiment: a registered name or an embodiment file (``.yaml``).
         state / action: the native state and action features (``[native_dim]`` each).
         tactile: hand (``left`` / ``right``) -> the native tactile feature its sensor reads;
-            hands not named have no touch (availability False).
+            hands not named have no touch (availability False). Without it, ttp_rl's own
+            ``observation.tactile.<hand>`` ``[351]`` features are taken as they are (available).
+
+    A state or action of 200 dims where the embodiment's native vector is shorter is taken as
+    already unified (only the masks missing), its unused dims checked to be zero.
     """
 
     def __init__(self, dataset, *, embodiment: str, state: str = "observation.state",
@@ -66,6 +70,11 @@ class NativeView:
         self.emb = get_embodiment(embodiment)
         self.state_key, self.action_key = state, action
         self.tactile = dict(tactile or {})
+        #: hands whose reading is already ttp_rl's [351] feature (a dataset with the unified
+        #: touch but no availability flags): used as is, available
+        self.unified_touch = [] if self.tactile else [
+            h for h in HAND_NAMES if lf.TACTILE_BY_HAND[h] in dataset.features
+            and lf.feature_shape(dataset.features[lf.TACTILE_BY_HAND[h]]) == (NUM_TAXELS,)]
         info = str(dataset.root / lf.INFO_PATH)
         for hand, key in self.tactile.items():
             if hand not in HAND_NAMES:
@@ -110,6 +119,17 @@ class NativeView:
 
     def _unified(self, x: np.ndarray, key: str, episode: int) -> np.ndarray:
         file = str(self.episodes[episode].data_file)
+        if x.ndim == 2 and x.shape[1] == ACTION_DIM != self.emb.native_dim:
+            # already in the unified space, only the masks missing: the embodiment's unused dims
+            # must be zero (nothing on them would be silently dropped)
+            stray = x[:, ~self.emb.state_mask().numpy()] != 0
+            if stray.any():
+                frame = int(np.flatnonzero(stray.any(1))[0])
+                dims = np.flatnonzero(~self.emb.state_mask().numpy())[stray[frame]].tolist()
+                raise ValueError(f"{file}: episode {episode} frame {frame} key {key}: a 200-dim "
+                                 f"(unified) vector with values on dims {dims[:8]} that embodiment "
+                                 f"{self.emb.name!r} does not use; expected zeros there")
+            return np.array(x, np.float32)
         if x.ndim != 2 or x.shape[1] != self.emb.native_dim:
             raise ValueError(f"{file}: episode {episode} key {key}: shape {list(x.shape)}, expected "
                              f"[T, {self.emb.native_dim}] (embodiment {self.emb.name!r}: "
@@ -127,7 +147,8 @@ class NativeView:
                       validate: bool = True) -> dict[str, np.ndarray]:
         """The episode's unified columns (``names``: default every numeric feature)."""
         names = list(self.numeric_features) if names is None else list(names)
-        native = [self.state_key, self.action_key, *self.tactile.values()]
+        native = [self.state_key, self.action_key, *self.tactile.values(),
+                  *(lf.TACTILE_BY_HAND[h] for h in self.unified_touch)]
         books = [n for n in names if n in lf.DEFAULT_FEATURES]
         cols = self.source.numpy_columns(episode, [*dict.fromkeys(native), *books],
                                          validate=validate)
@@ -138,10 +159,13 @@ class NativeView:
         out[lf.STATE_MASK] = np.broadcast_to(self.emb.state_mask().numpy(), (T, 200))
         out[lf.ACTION_MASK] = np.broadcast_to(self.emb.action_mask().numpy(), (T, 200))
         out[lf.TACTILE_AVAILABLE] = np.broadcast_to(
-            np.array([h in self.tactile for h in HAND_NAMES]), (T, len(HAND_NAMES)))
+            np.array([h in self.tactile or h in self.unified_touch for h in HAND_NAMES]),
+            (T, len(HAND_NAMES)))
         for hand in HAND_NAMES:
             reading = np.zeros((T, NUM_TAXELS), np.float32)  # unavailable: zeros, flagged so
-            if hand in self.tactile:
+            if hand in self.unified_touch:
+                reading = np.array(cols[lf.TACTILE_BY_HAND[hand]], np.float32)  # [T, 351]
+            elif hand in self.tactile:
                 key = self.tactile[hand]
                 try:
                     reading = self.projector(torch.from_numpy(np.array(cols[key], np.float32)))
