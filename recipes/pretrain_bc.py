@@ -5,6 +5,7 @@
     python recipes/pretrain_bc.py model.tactile_expert=false        # ablation "w/o tac-pred"
     python recipes/pretrain_bc.py data.fraction=0.25                # data-scaling ablation
     python recipes/pretrain_bc.py data.path=/my/lerobot/dataset     # your own data
+    python recipes/pretrain_bc.py data.path=/my/native data.embodiment=my_robot.yaml  # native units
     python recipes/pretrain_bc.py run_dir=outputs/x resume=true     # continue a killed run
     torchrun --nproc_per_node=2 recipes/pretrain_bc.py run_dir=outputs/ddp
 
@@ -56,13 +57,22 @@ def _dataset_root(cfg: DictConfig) -> Path:
     root = Path(cfg.data.path).expanduser()
     if not root.is_dir():
         raise SystemExit(f"data.path={str(root)!r}: no such directory (expected a LeRobot dataset)")
-    problems = check_dataset(root)
+    problems = check_dataset(root, native=_native(cfg.data))
     if problems:
         lines = "\n  ".join(str(p) for p in problems[:20])
         more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
         raise SystemExit(f"data.path={str(root)!r} fails the dataset check:\n  {lines}{more}\n"
                          f"(run: python -m ttp_rl.data.check {root})")
     return root
+
+
+def _native(d: DictConfig) -> dict | None:
+    """``data.embodiment`` (+ ``data.tactile``): the mapping of a native LeRobot dataset, read
+    on the fly (:class:`ttp_rl.data.native.NativeView`)."""
+    if d.get("embodiment") is None:
+        return None
+    tactile = OmegaConf.to_container(d.tactile, resolve=True) if d.get("tactile") else {}
+    return {"embodiment": str(d.embodiment), "tactile": tactile}
 
 
 def _model_config(cfg: DictConfig):
@@ -152,7 +162,7 @@ def run(cfg: DictConfig) -> dict:
 
     from ttp_rl.data.normalization import fit_chunk_normalizer, fit_state_normalizer
     from ttp_rl.data.samples import TactileChunkDataset, collate_batch, make_dataloader
-    from ttp_rl.eval.pretrain import evaluate_pretraining
+    from ttp_rl.eval.pretrain import HUMAN_EMBODIMENT, evaluate_pretraining
     from ttp_rl.hand import make_hand_model
     from ttp_rl.modules import make_ttp_policy
     from ttp_rl.objectives.flow_matching import FlowMatchingLoss
@@ -185,7 +195,7 @@ def run(cfg: DictConfig) -> dict:
         root = Path(obj[0])
     d = cfg.data
     common = dict(chunk=d.chunk, history=d.history, stride=d.stride, val_fraction=d.val_fraction,
-                  seed=cfg.seed)
+                  seed=cfg.seed, native=_native(d) if d.path is not None else None)
     config = _model_config(cfg)
     size = (config.image_size, config.image_size)
     train_ds = TactileChunkDataset(root, split="train", fraction=d.fraction, image_size=size, **common)
@@ -219,7 +229,16 @@ def run(cfg: DictConfig) -> dict:
 
         rerun_log = RerunLogger(path=run_dir / "rerun" / "val.rrd", application_id="pretrain_bc")
 
+    # the validation metrics score human hand motion and touch (ttp_rl/eval/pretrain.py): a
+    # robot-only dataset (data.embodiment) trains without them
+    human = HUMAN_EMBODIMENT in val_ds.embodiments
+    if not human:
+        log.info("validation: no %s episode among the validation episodes; the human-hand "
+                 "metrics are not computed (training only)", HUMAN_EMBODIMENT)
+
     def evaluate(step: int) -> dict:
+        if not human:
+            return {}
         torch.manual_seed(cfg.eval.seed)  # under fork_rng: the same noise at every evaluation
         # sampling in training's precision (bf16 2x faster on AMX; the scores agree to 3 digits)
         with precision.autocast():

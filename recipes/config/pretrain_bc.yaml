@@ -27,6 +27,10 @@ model:
 data:
   path: null           # a LeRobot-format dataset folder; null: the embedded default dataset
   cache_dir: null      # where the default dataset is generated (null: $TTP_RL_CACHE or ~/.cache/ttp_rl)
+  # a data.path in a robot's native units (LeRobot's own datasets): its embodiment (a registered
+  # name or an embodiment file, .yaml) and hand -> native tactile feature; mapped on the fly
+  embodiment: null
+  tactile: {}
   chunk: 32            # K
   history: 4           # L
   stride: 8            # d

@@ -247,3 +247,20 @@ def test_piped_output_says_what_the_run_does_at_least_every_15_s(dataset, tmp_pa
     # one line per 10 s of training (the default interval), each with its rate and ETA
     assert len(periodic) >= int((ended - began) // 10.5), text
     assert all("steps/s, ETA" in line for line in periodic), periodic
+
+
+@pytest.mark.slow
+def test_a_native_dataset_with_its_embodiment_file(tmp_path):
+    """data.path in a robot's native units + data.embodiment=<file> + data.tactile: mapped on
+    the fly (no converted copy), trained on."""
+    sys.path.insert(0, str(ROOT))
+    from tests.data.native_lerobot import arm_hand_source
+
+    src, _, emb_file = arm_hand_source(tmp_path, lengths=(30, 34, 28), name="test_pretrain_arm")
+    run_dir = tmp_path / "run"
+    _run([f"data.path={src}", f"data.embodiment={emb_file}",
+          "+data.tactile.right=observation.tactile.grid", f"run_dir={run_dir}", "train.steps=2",
+          "data.val_fraction=0.34", *SMALL])
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["steps"] == 2 and metrics["train_samples"] > 0
+    assert not (src / "observation.state_mask").exists() and not list(src.rglob("*.yaml"))
