@@ -32,3 +32,18 @@ def test_the_pipeline_block_runs():
     """The README's env + collector block, as written (it collects 2 x 24 frames)."""
     block = next(b for b in _blocks() if "Collector(env, actor" in b)
     exec(compile(block, f"{README}:pipeline block", "exec"), {})
+
+
+def test_the_embodiment_file_in_the_readme_loads_and_projects():
+    import torch
+    import yaml
+
+    from ttp_rl.spaces.embodiment_file import embodiment_from_dict
+    from ttp_rl.spaces.tactile_robot import embodiment_projector
+
+    (block,) = [b for b in re.findall(r"```yaml\n(.*?)```", README.read_text(), flags=re.S)
+                if "ttp_rl-embodiment-v1" in b]
+    emb = embodiment_from_dict(yaml.safe_load(block), source="README")
+    assert emb.native_dim == 12 and emb.tactile_sensor == "cell_grid"
+    proj = embodiment_projector(emb)
+    assert proj(torch.zeros(2, proj.num_cells)).shape == (2, 351)
