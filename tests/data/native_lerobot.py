@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -42,9 +43,10 @@ def _encode_av1(path: Path, frames: np.ndarray, fps: int) -> None:
 
 
 def write_native_v3(root: Path, *, fps: int, features: dict, episodes: list[dict],
-                    robot_type: str = "my_robot") -> Path:
+                    robot_type: str = "my_robot", version: str = "v3.0") -> Path:
     """``episodes``: ``{"task": str, "columns": {feature: [T, ...] array}}``; video features
-    (``dtype: video``) and image features (``dtype: image``) take uint8 ``[T, H, W, 3]``."""
+    (``dtype: video``) and image features (``dtype: image``) take uint8 ``[T, H, W, 3]``.
+    ``version="v2.1"`` writes LeRobot's previous layout (a file per episode)."""
     root = Path(root)
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "data" / "chunk-000").mkdir(parents=True)
@@ -84,20 +86,40 @@ def write_native_v3(root: Path, *, fps: int, features: dict, episodes: list[dict
         else:
             flat = np.stack(values).astype(spec["dtype"])  # [N, D]
             arrays[k] = pa.array(list(flat), pa.list_(pa.from_numpy_dtype(flat.dtype)))
-    pq.write_table(pa.table(arrays), root / "data" / "chunk-000" / "file-000.parquet")
-    for k in videos:
-        frames = np.concatenate([e["columns"][k] for e in episodes])
-        _encode_av1(root / "videos" / k / "chunk-000" / "file-000.mp4", frames, fps)
-    pq.write_table(pa.Table.from_pylist(ep_rows),
-                   root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
-    pq.write_table(pa.table({"task_index": list(range(len(tasks))), "task": tasks}),
-                   root / "meta" / "tasks.parquet")
-    info = {"codebase_version": "v3.0", "robot_type": robot_type, "fps": fps,
+    table = pa.table(arrays)
+    if version == "v2.1":  # one parquet and one video per episode, JSON-lines metadata
+        shutil.rmtree(root / "meta" / "episodes")  # v3.0's folder, made above
+        for row in ep_rows:
+            i, a, b = row["episode_index"], row["dataset_from_index"], row["dataset_to_index"]
+            pq.write_table(table.slice(a, b - a),
+                           root / "data" / "chunk-000" / f"episode_{i:06d}.parquet")
+            for k in videos:
+                _encode_av1(root / "videos" / "chunk-000" / k / f"episode_{i:06d}.mp4",
+                            episodes[i]["columns"][k], fps)
+        (root / "meta" / "episodes.jsonl").write_text("".join(
+            json.dumps({"episode_index": r["episode_index"], "tasks": r["tasks"],
+                        "length": r["length"]}) + "\n" for r in ep_rows))
+        (root / "meta" / "tasks.jsonl").write_text("".join(
+            json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(tasks)))
+    else:
+        pq.write_table(table, root / "data" / "chunk-000" / "file-000.parquet")
+        for k in videos:
+            frames = np.concatenate([e["columns"][k] for e in episodes])
+            _encode_av1(root / "videos" / k / "chunk-000" / "file-000.mp4", frames, fps)
+        pq.write_table(pa.Table.from_pylist(ep_rows),
+                       root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+        pq.write_table(pa.table({"task_index": list(range(len(tasks))), "task": tasks}),
+                       root / "meta" / "tasks.parquet")
+    info = {"codebase_version": version, "robot_type": robot_type, "fps": fps,
             "total_episodes": len(episodes), "total_frames": start, "total_tasks": len(tasks),
             "chunks_size": 1000, "data_files_size_in_mb": 100, "video_files_size_in_mb": 200,
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
             "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
             "features": {**features, **DEFAULTS}, "splits": {"train": f"0:{len(episodes)}"}}
+    if version == "v2.1":
+        info["data_path"] = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+        info["video_path"] = ("videos/chunk-{episode_chunk:03d}/{video_key}/"
+                              "episode_{episode_index:06d}.mp4")
     for k in videos:
         info["features"][k]["info"] = {"video.codec": "av1", "video.fps": fps}
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=2))

@@ -23,8 +23,8 @@ def _vec(dim):
     return {"dtype": "float32", "shape": [dim], "names": [f"d{i}" for i in range(dim)]}
 
 
-@pytest.fixture(scope="module")
-def gripper_source(tmp_path_factory):
+@pytest.fixture(scope="module", params=["v3.0", "v2.1"])
+def gripper_source(tmp_path_factory, request):
     rng = np.random.default_rng(0)
     feats = {"observation.state": _vec(14), "action": _vec(14),
              "observation.images.front": {"dtype": "video", "shape": [32, 32, 3],
@@ -35,7 +35,7 @@ def gripper_source(tmp_path_factory):
                         "observation.images.front": rng.integers(0, 255, (T, 32, 32, 3), np.uint8)}}
            for c, T in (("red", 20), ("blue", 24))]
     return write_native_v3(tmp_path_factory.mktemp("native") / "gripper", fps=10, features=feats,
-                           episodes=eps), eps
+                           episodes=eps, version=request.param), eps
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,7 @@ def test_a_gripper_arm_with_av1_video(gripper_source, tmp_path):
         assert not cols[lf.TACTILE_AVAILABLE].any()  # no tactile feature given: none available
         frames = ds.frames_numpy(i, lf.image_feature("front"))
         assert frames.shape == (len(cols[lf.STATE]), 32, 32, 3)
+    _train_a_few_steps(dst)
 
 
 def test_an_inspire_arm_with_cell_grid_touch_and_its_own_embodiment(hand_source, tmp_path):
