@@ -20,7 +20,11 @@ from fractions import Fraction
 
 import numpy as np
 
-__all__ = ["VideoFileWriter", "decode_frames", "count_frames", "video_shape"]
+__all__ = ["VideoFileWriter", "decode_frames", "count_frames", "video_shape", "has_frame"]
+
+#: Errors PyAV raises on a corrupt file besides its own (a garbled index can yield a stream list
+#: without a video stream, or undecodable metadata strings).
+_CORRUPT = (IndexError, UnicodeDecodeError, OverflowError)
 
 
 def _rate(fps: float) -> Fraction:
@@ -128,7 +132,9 @@ def decode_frames(
 
     Raises:
         FileNotFoundError: the file is missing.
-        ValueError: the file holds fewer frames than asked for (names the file and the frames).
+        ValueError: the file holds fewer frames than asked for, or is unreadable or corrupt: a
+            container or decoder error, or a frame the decoder could only conceal errors in
+            (names the file and the frame).
     """
     import av
 
@@ -137,50 +143,108 @@ def decode_frames(
         raise FileNotFoundError(f"video {path!r} is missing")
     out: list[np.ndarray] = []
     stop = None if count is None else start + count
-    with av.open(path) as container:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        tb = stream.time_base
-        if start > 0:
-            container.seek(int(start / fps / tb), stream=stream, backward=True, any_frame=False)
-        nxt = start
-        for frame in container.decode(stream):
-            idx = round(float(frame.pts * tb) * fps)
-            if idx < nxt:
-                continue
-            if stop is not None and idx >= stop:
-                break
-            if idx != nxt:
-                raise ValueError(
-                    f"video {path!r}: frame {nxt} is missing (the next decoded frame is {idx})"
-                )
-            out.append(frame.to_ndarray(format="rgb24"))
-            nxt += 1
+    nxt = start
+    try:
+        with av.open(path) as container:
+            stream = _video_stream(container, path)
+            if stream.codec_context is None:
+                raise ValueError(f"video {path!r}: no decoder for its stream (expected a known codec; "
+                                 "corrupt codec parameters?)")
+            stream.thread_type = "AUTO"
+            stream.codec_context.options = {"err_detect": "explode"}  # a decoder error raises
+            tb = stream.time_base
+            size = (int(stream.height), int(stream.width))
+            if start > 0:
+                container.seek(int(start / fps / tb), stream=stream, backward=True, any_frame=False)
+            for frame in container.decode(stream):
+                idx = round(float(frame.pts * tb) * fps)
+                if idx < nxt:
+                    continue
+                if stop is not None and idx >= stop:
+                    break
+                if idx != nxt:
+                    raise ValueError(
+                        f"video {path!r}: frame {nxt} is missing (the next decoded frame is {idx})"
+                    )
+                if getattr(frame, "is_corrupt", False):  # decoded with errors concealed
+                    raise ValueError(f"video {path!r}: frame {idx} is corrupt (decoder errors)")
+                out.append(frame.to_ndarray(format="rgb24", **_single_thread()))
+                nxt += 1
+    except (av.error.FFmpegError, *_CORRUPT) as err:
+        raise ValueError(f"video {path!r}: unreadable or corrupt at frame {nxt} "
+                         f"({type(err).__name__}: {err})") from err
     if stop is not None and nxt < stop:
+        ends = f"ends after frame {nxt - 1}" if nxt > start else f"has no frame from {start} on"
         raise ValueError(
-            f"video {path!r}: expected frames {start}..{stop - 1}, but the file ends after "
-            f"frame {nxt - 1} (short video)"
+            f"video {path!r}: expected frames {start}..{stop - 1}, but the file {ends} (short video)"
         )
     if not out:
-        with av.open(path) as container:
-            s = container.streams.video[0]
-            return np.zeros((0, s.height, s.width, 3), np.uint8)
+        return np.zeros((0, *size, 3), np.uint8)
     return np.stack(out)  # [count, H, W, 3]
+
+
+def _single_thread() -> dict:
+    """Keyword arguments for one swscale thread per frame conversion. PyAV >= 17 defaults to a
+    thread pool, kept with a cached conversion context: a process forked after it converted a
+    frame (a ``fork``-started DataLoader worker, a forked test) inherits that context without its
+    threads and hangs in its first conversion. PyAV < 17 (no ``threads`` argument) converts
+    single-threaded anyway."""
+    import av
+
+    return {"threads": 1} if int(av.__version__.split(".")[0]) >= 17 else {}
+
+
+def _video_stream(container, path: str):
+    if not container.streams.video:
+        raise ValueError(f"video {path!r}: the file has no video stream (expected one; truncated or "
+                         "not a video?)")
+    return container.streams.video[0]
+
+
+def _open(path: str | os.PathLike):
+    """``av.open`` for reading, with a corrupt file's errors as ``ValueError`` naming it."""
+    import av
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"video {path!r} is missing")
+    try:
+        return av.open(path)
+    except (av.error.FFmpegError, *_CORRUPT) as err:
+        raise ValueError(f"video {path!r}: unreadable ({type(err).__name__}: {err})") from err
 
 
 def count_frames(path: str | os.PathLike) -> int:
     """Number of video frames in the file (counted from packets, without decoding)."""
     import av
 
-    with av.open(os.fspath(path)) as container:
-        stream = container.streams.video[0]
-        return sum(1 for packet in container.demux(stream) if packet.size > 0)
+    with _open(path) as container:
+        stream = _video_stream(container, os.fspath(path))
+        try:
+            return sum(1 for packet in container.demux(stream) if packet.size > 0)
+        except (av.error.FFmpegError, *_CORRUPT) as err:
+            raise ValueError(f"video {os.fspath(path)!r}: unreadable ({type(err).__name__}: {err})") from err
+
+
+def has_frame(path: str | os.PathLike, *, fps: float, index: int) -> bool:
+    """Whether the file holds a frame ``index`` or later (a seek and a few packets, no decoding)."""
+    import av
+
+    with _open(path) as container:
+        stream = _video_stream(container, os.fspath(path))
+        tb = stream.time_base
+        try:
+            container.seek(int(index / fps / tb), stream=stream, backward=True, any_frame=False)
+            for packet in container.demux(stream):
+                if packet.size > 0 and packet.pts is not None and round(float(packet.pts * tb) * fps) >= index:
+                    return True
+        except (av.error.FFmpegError, *_CORRUPT) as err:
+            raise ValueError(f"video {os.fspath(path)!r}: unreadable ({type(err).__name__}: {err})") from err
+    return False
 
 
 def video_shape(path: str | os.PathLike) -> tuple[int, int]:
     """``(height, width)`` of the file's video stream."""
-    import av
-
-    with av.open(os.fspath(path)) as container:
-        stream = container.streams.video[0]
+    with _open(path) as container:
+        stream = _video_stream(container, os.fspath(path))
         return int(stream.height), int(stream.width)
