@@ -95,3 +95,14 @@ def set_episode_field(root, episode: int, field: str, value) -> None:
     rows = pq.read_table(path).to_pylist()
     rows[episode][field] = value
     pq.write_table(pa.Table.from_pylist(rows), path)
+
+
+def drop_video_checksums(root) -> None:
+    """Remove the videos' sha256 the writer records (as in a dataset written elsewhere), so a
+    re-encoded video is judged by its frames alone."""
+    import json
+
+    path = root / lf.INFO_PATH
+    info = json.loads(path.read_text())
+    info[lf.TTP_INFO_KEY].pop(lf.VIDEO_SHA256_KEY)
+    path.write_text(json.dumps(info))

@@ -7,7 +7,7 @@ import logging
 import numpy as np
 import pytest
 import torch
-from tactile_fixtures import rewrite_column, set_episode_field, write_dataset
+from tactile_fixtures import drop_video_checksums, rewrite_column, set_episode_field, write_dataset
 
 from ttp_rl import keys
 from ttp_rl.data import lerobot_format as lf
@@ -142,7 +142,7 @@ def _corrupt(root, case):
     if case == "truncated":
         data = path.read_bytes()
         path.write_bytes(data[: len(data) // 3])
-        return rf"{path}: unreadable parquet"
+        return rf"{path}: episode 0: unreadable parquet"
     if case == "embodiment":
         set_episode_field(root, 1, lf.EMBODIMENT_COLUMN, "octopus")
         return r"episode 1 key embodiment: unknown embodiment 'octopus'; known embodiments: human_mano"
@@ -152,6 +152,7 @@ def _corrupt(root, case):
         frames = decode_frames(video, fps=30)
         with VideoFileWriter(video, fps=30, height=32, width=32) as vw:
             vw.write(frames[:-2])
+        drop_video_checksums(root)  # else episode 0 is refused first: its file changed
         return rf"{video}: episode 2 key observation.images.ego: .*short video"  # the last episode
     if case == "missing video":
         video, _ = ds.episodes[0].videos[lf.image_feature("ego")]

@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
-from tactile_fixtures import make_episode, write_dataset
+from tactile_fixtures import drop_video_checksums, make_episode, write_dataset
 
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.reader import open_dataset
@@ -177,7 +177,7 @@ def test_reader_names_file_episode_and_key_of_bad_data(tmp_path):
     # truncated parquet
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match=rf"{path}: unreadable parquet"):
+    with pytest.raises(ValueError, match=rf"{path}: episode 0: unreadable parquet"):
         open_dataset(root).columns(0)
 
 
@@ -191,6 +191,12 @@ def test_reader_names_missing_and_short_videos(tmp_path):
     frames = decode_frames(video, fps=30)
     with VideoFileWriter(video, fps=30, height=32, width=32) as vw:
         vw.write(frames[:10])
+    # the re-encoded file no longer has the sha256 the writer recorded: even episode 0 is refused
+    with pytest.raises(ValueError, match=r"episode 0 key observation.images.ego: sha256 .*, expected .*"
+                       r"the file changed after it was written"):
+        open_dataset(root).frames(0, lf.image_feature("ego"))
+    drop_video_checksums(root)  # as a dataset written elsewhere: the frames alone are judged
+    ds = open_dataset(root)
     ds.frames(0, lf.image_feature("ego"))
     with pytest.raises(ValueError, match=r"episode 1 key observation.images.ego: .*short video"):
         ds.frames(1, lf.image_feature("ego"))
@@ -225,3 +231,26 @@ def test_v21_without_embodiment_column_falls_back_to_info(tmp_path):
     ds = open_dataset(root)
     assert ds.embodiment(1) == "human_mano"  # info.json's ttp_rl entry names one embodiment
     assert ds.tasks == {0: "task number 0", 1: "task number 1"}
+
+
+def test_video_changed_after_writing_is_refused_by_its_sha256(tmp_path):
+    """mp4 has no checksums (flipped bits can decode to plausible wrong frames): the writer records
+    each video's sha256 in info.json, the reader and ``check --decode`` compare it."""
+    from ttp_rl.data.check import check_dataset
+
+    root = tmp_path / "ds"
+    write_dataset(root, (4, 3))
+    video, _ = open_dataset(root).episodes[1].videos[lf.image_feature("ego")]
+    info = json.loads((root / lf.INFO_PATH).read_text())
+    rel = video.relative_to(root).as_posix()
+    assert info[lf.TTP_INFO_KEY][lf.VIDEO_SHA256_KEY] == {rel: lf.file_sha256(video)}
+    with open(video, "ab") as f:  # trailing bytes: every frame still decodes as written
+        f.write(b"\0" * 64)
+    with pytest.raises(ValueError, match=rf"{video}: episode 1 key observation.images.ego: sha256 "
+                       r"[0-9a-f]{16}\.\.\., expected [0-9a-f]{16}\.\.\. as info.json's 'ttp_rl' entry"):
+        open_dataset(root).frames(1, lf.image_feature("ego"))
+    assert check_dataset(root) == []  # the fast check does not read the bytes
+    (p,) = check_dataset(root, decode=True)
+    assert p.file == str(video) and p.key == lf.image_feature("ego") and "sha256" in p.message
+    drop_video_checksums(root)
+    assert open_dataset(root).frames(1, lf.image_feature("ego")).shape == (3, 32, 32, 3)

@@ -183,19 +183,20 @@ def open_frame_cache(
 
 
 def _episode_rows(dataset: TactileDataset, ep: int, cameras: list[str], size: tuple[int, int]) -> dict:
-    """Read, check and convert one episode into cache rows (raises ValueError on bad data)."""
+    """Read, check and convert one episode into cache rows (raises ValueError on bad data).
+
+    Every numeric column of the episode is read and checked (:meth:`TactileDataset.numpy_columns`,
+    bookkeeping included), not only those the samples use: a dataset that is corrupt anywhere is
+    not trained on."""
     from ttp_rl.spaces.embodiments import embodiment_id
 
-    name = dataset.embodiment(ep)
-    try:
-        emb = embodiment_id(name)
-    except KeyError as err:
-        raise ValueError(f"{dataset.root / 'meta'}: episode {ep} key {lf.EMBODIMENT_COLUMN}: {err.args[0]}") from None
+    name = dataset.embodiment(ep)  # checked against the registry
     need = [lf.STATE, lf.STATE_MASK, lf.ACTION, lf.ACTION_MASK, *lf.TACTILE_BY_HAND.values(), lf.TACTILE_AVAILABLE]
     missing = [k for k in need if k not in dataset.features]
     if missing:
-        raise ValueError(f"{dataset.root / lf.INFO_PATH}: features {missing} are missing (ttp_rl's training samples need them)")
-    cols = dataset.numpy_columns(ep, need + [lf.FRAME_INDEX])
+        raise lf.DatasetError(lf.Problem(str(dataset.root / lf.INFO_PATH), f"features {missing} are missing "
+                                         "(ttp_rl's training samples need them)", key=missing[0]))
+    cols = dataset.numpy_columns(ep)
     tactile = np.stack([cols[lf.TACTILE_BY_HAND[h]] for h in HAND_NAMES], axis=1)  # [T, 2, 351]
     images = torch.stack([resize_frames(dataset.frames(ep, c), size) for c in cameras], dim=1)  # [T, V, 3, h, w]
     return {
@@ -212,12 +213,20 @@ def _episode_rows(dataset: TactileDataset, ep: int, cameras: list[str], size: tu
         },
         "task": dataset.task(ep),
         "embodiment": name,
-        "embodiment_id": emb,
+        "embodiment_id": embodiment_id(name),
     }
 
 
 def _build(dataset: TactileDataset, path: Path, *, image_size, cameras, skip_bad_episodes) -> None:
-    n = dataset.num_frames
+    # the arrays are sized by the metadata's lengths: check them against the data files first
+    # (a lying length, e.g. a huge one, is refused here, not allocated)
+    wrong = {p.episode: p for p in dataset.row_count_problems()}
+    if wrong and not skip_bad_episodes:  # an unreadable file is one problem, not one per episode
+        first: dict[tuple[str, str], lf.Problem] = {}
+        for p in wrong.values():
+            first.setdefault((p.file, p.message), p)
+        raise lf.DatasetError(list(first.values()))
+    n = sum(e.length for e in dataset.episodes if e.index not in wrong)
     h, w = image_size
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -240,6 +249,10 @@ def _build(dataset: TactileDataset, path: Path, *, image_size, cameras, skip_bad
     log.info("building the frame cache of %s (%d episodes, %d frames) in %s", dataset.root, len(dataset), n, path)
     for ep in range(len(dataset)):
         length = dataset.episodes[ep].length
+        if ep in wrong:  # no rows allocated for it
+            log.warning("skipping episode %d: %s", ep, wrong[ep])
+            skipped[ep] = str(wrong[ep])
+            continue
         try:
             out = _episode_rows(dataset, ep, cameras, image_size)
         except ValueError as err:

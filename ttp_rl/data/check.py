@@ -2,8 +2,10 @@
 
 It checks the schema (ttp_rl's features with their dtypes and shapes), the metadata totals, each
 episode's lengths, bookkeeping columns (frame_index, episode_index, index, timestamp, task_index),
-finiteness, ranges (tactile in [0, 1]), the embodiment names, and each video's frame count and
-size (``--decode`` also decodes every frame). Each problem is one line
+finiteness, ranges (tactile in [0, 1]), undeclared columns, the embodiment names, the metadata's
+consistency (lengths, spans, video times, info.json totals), and each video's frame count and
+size (``--decode`` also decodes every frame and checks each video file's sha256 where the writer
+recorded one). Each problem is one line
 ``<file>: episode E frame F key K: <what is wrong, expected vs actual>``; the exit code is 0 when
 the dataset is clean and 1 otherwise.
 
@@ -19,9 +21,8 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ttp_rl.data import lerobot_format as lf
+from ttp_rl.data.lerobot_format import DatasetError
 from ttp_rl.data.reader import TactileDataset, open_dataset
 from ttp_rl.data.video import count_frames, decode_frames, video_shape
 
@@ -31,17 +32,17 @@ Problem = lf.Problem
 
 #: Features every ttp_rl training dataset has (MANO fields and cameras are optional).
 REQUIRED = (lf.STATE, lf.STATE_MASK, lf.ACTION, lf.ACTION_MASK, *lf.TACTILE_BY_HAND.values(), lf.TACTILE_AVAILABLE)
-#: LeRobot's timestamp tolerance (seconds).
-TOLERANCE_S = 1e-4
 
 
-def _split_error(err: Exception, default_file: str) -> Problem:
-    """``"<file>: <message>"`` errors of the reader -> a Problem."""
-    text = str(err)
+def _split_error(err: Exception, default_file: str) -> list[Problem]:
+    """A reader error -> its problems (``"<file>: <message>"`` errors of other kinds split)."""
+    if isinstance(err, DatasetError):
+        return list(err.problems)
+    text = lf.one_line(str(err))
     head, sep, rest = text.partition(": ")
     if sep and (os.sep in head or head.endswith((".json", ".parquet", ".jsonl", ".mp4"))):
-        return Problem(head, rest)
-    return Problem(default_file, text)
+        return [Problem(head, rest)]
+    return [Problem(default_file, text)]
 
 
 def _schema_problems(ds: TactileDataset) -> list[Problem]:
@@ -56,49 +57,14 @@ def _schema_problems(ds: TactileDataset) -> list[Problem]:
         if want is not None and (spec.get("dtype") != want["dtype"] or list(spec.get("shape", [])) != want["shape"]):
             out.append(Problem(info, f"wrong feature spec: expected {want['dtype']} {want['shape']}, "
                                f"got {spec.get('dtype')} {spec.get('shape')}", key=name))
-        if lf.is_video(spec):
-            shape = list(spec.get("shape", []))
-            if len(shape) != 3 or shape[2] != 3:
-                out.append(Problem(info, f"video shape must be [H, W, 3], got {shape}", key=name))
-    for field, value in (("total_episodes", len(ds)), ("total_frames", ds.num_frames), ("total_tasks", len(ds.tasks))):
-        if field in ds.info and int(ds.info[field]) != value:
-            out.append(Problem(info, f"{field} is {ds.info[field]}, the metadata holds {value}"))
     if not (ds.root / lf.STATS_PATH).exists():
         out.append(Problem(str(ds.root / lf.STATS_PATH), "missing"))
     return out
 
 
-def _bookkeeping(cols: dict[str, np.ndarray], ds: TactileDataset, ep: int, offset: int, file: str) -> list[Problem]:
-    out = []
-    T = ds.episodes[ep].length
-
-    def first_bad(key: str, want: np.ndarray, what: str, close: float | None = None) -> None:
-        got = cols.get(key)
-        if got is None or got.shape[:1] != want.shape[:1]:
-            return  # reported by column_problems
-        got = got.reshape(len(got))
-        bad = (np.abs(got - want) > close) if close is not None else (got != want)
-        if bad.any():
-            f = int(np.flatnonzero(bad)[0])
-            out.append(Problem(file, f"{what}: expected {want[f].item()!r}, got {got[f].item()!r}", ep, f, key))
-
-    first_bad(lf.FRAME_INDEX, np.arange(T), "frame_index must count 0..T-1")
-    first_bad(lf.EPISODE_INDEX, np.full(T, ep), "episode_index must be the episode's")
-    first_bad(lf.INDEX, np.arange(offset, offset + T), "index must be contiguous over the dataset")
-    first_bad(lf.TIMESTAMP, np.arange(T) / ds.fps, f"timestamp must be frame_index / fps (within {TOLERANCE_S} s)", TOLERANCE_S)
-    ti = cols.get(lf.TASK_INDEX)
-    if ti is not None:
-        bad = ~np.isin(ti.reshape(-1), list(ds.tasks))
-        if bad.any():
-            f = int(np.flatnonzero(bad)[0])
-            out.append(Problem(file, f"task_index {int(ti.reshape(-1)[f])} is not in the tasks table "
-                               f"(have {sorted(ds.tasks)})", ep, f, lf.TASK_INDEX))
-    return out
-
-
 def _video_problems(ds: TactileDataset, decode: bool) -> list[Problem]:
     out = []
-    need: dict[tuple[str, Path], int] = {}  # (key, file) -> frames the episodes need
+    need: dict[tuple[str, Path], tuple[int, int]] = {}  # (key, file) -> (frames used, last episode)
     counts: dict[Path, int | None] = {}
     for meta in ds.episodes:
         for key, (path, start) in meta.videos.items():
@@ -115,12 +81,13 @@ def _video_problems(ds: TactileDataset, decode: bool) -> list[Problem]:
                         out.append(Problem(str(path), f"frame size {got[0]}x{got[1]}, info.json says {h}x{w}", meta.index, None, key))
                 except Exception as err:  # noqa: BLE001 -- any demuxer error is a corrupt file
                     counts[path] = None
-                    out.append(Problem(str(path), f"unreadable video: {err}", meta.index, None, key))
+                    out.append(Problem(str(path), f"unreadable video: {lf.one_line(str(err))}", meta.index, None, key))
                     continue
             n = counts[path]
             if n is None:
                 continue
-            need[(key, path)] = max(need.get((key, path), 0), start + meta.length)
+            if start + meta.length > need.get((key, path), (0, 0))[0]:
+                need[(key, path)] = (start + meta.length, meta.index)
             if start + meta.length > n:
                 first = max(n - start, 0)
                 out.append(Problem(str(path), f"short video: the episode needs frames {start}..{start + meta.length - 1} "
@@ -129,11 +96,17 @@ def _video_problems(ds: TactileDataset, decode: bool) -> list[Problem]:
                 try:
                     decode_frames(path, fps=ds.fps, start=start, count=meta.length)
                 except ValueError as err:
-                    out.append(Problem(str(path), f"decode failed: {err}", meta.index, None, key))
-    for (key, path), n_need in need.items():
+                    text = lf.one_line(str(err)).removeprefix(f"video {os.fspath(path)!r}: ")
+                    out.append(Problem(str(path), f"decode failed: {text}", meta.index, None, key))
+    for (key, path), (n_need, last) in need.items():
         n = counts[path]
+        bad = ds.video_checksum_problem(path, episode=last, key=key) if decode else None
+        if bad is not None:
+            out.append(bad)
         if n is not None and n > n_need:
-            out.append(Problem(str(path), f"video has {n} frames, its episodes use {n_need}", None, None, key))
+            out.append(Problem(str(path), f"video has {n} frames, its episodes use {n_need} (expected the file to "
+                               f"end with episode {last}'s last frame)", last,
+                               n_need - ds.episodes[last].videos[key][1], key))
     return out
 
 
@@ -144,41 +117,35 @@ def check_dataset(root: str | os.PathLike, *, decode: bool = False) -> list[Prob
         root: the dataset folder.
 
     Keyword Args:
-        decode: also decode every video frame (slower; frame counts are always checked).
+        decode: also decode every video frame and check each video's sha256 where the writer
+            recorded one (slower; frame counts are always checked).
     """
     root = Path(root)
     try:
-        ds = open_dataset(root)
+        ds = open_dataset(root, strict=False)
     except (FileNotFoundError, ValueError) as err:
-        return [_split_error(err, str(root / lf.INFO_PATH))]
-    problems = _schema_problems(ds)
-    from ttp_rl.spaces.embodiments import get_embodiment
-
+        return _split_error(err, str(root / lf.INFO_PATH))
+    problems = ds.metadata_problems + _schema_problems(ds)
     bad_files: set[Path] = set()
-    offset = 0
-    features = ds.numeric_features
     for meta in ds.episodes:
         ep, file = meta.index, str(meta.data_file)
         try:
-            get_embodiment(ds.embodiment(ep))
-        except (KeyError, ValueError) as err:
-            problems.append(Problem(str(ds.root / "meta"), err.args[0], ep, None, lf.EMBODIMENT_COLUMN))
-        if not meta.tasks and lf.TASK_INDEX not in features:
+            ds.embodiment(ep)
+        except DatasetError as err:
+            problems += err.problems
+        if not meta.tasks and lf.TASK_INDEX not in ds.numeric_features:
             problems.append(Problem(str(ds.root / "meta"), "episode has no task", ep, None, "tasks"))
         if meta.data_file in bad_files:
-            offset += meta.length
             continue
         try:
             cols = ds.numpy_columns(ep, validate=False)
+            problems += ds.episode_problems(ep, cols)
         except (FileNotFoundError, ValueError) as err:
-            bad_files.add(meta.data_file)
-            p = _split_error(err, file)
-            problems.append(Problem(p.file, p.message, ep))
-            offset += meta.length
-            continue
-        problems += lf.column_problems(cols, features, file=file, episode=ep, length=meta.length)
-        problems += _bookkeeping(cols, ds, ep, offset, file)
-        offset += meta.length
+            found = _split_error(err, file)
+            if all(p.frame is None and p.key is None for p in found):  # the file itself is unreadable
+                bad_files.add(meta.data_file)
+            problems += [Problem(p.file, p.message, ep if p.episode is None else p.episode, p.frame, p.key)
+                         for p in found]
     problems += _video_problems(ds, decode)
     return problems
 
@@ -186,7 +153,8 @@ def check_dataset(root: str | os.PathLike, *, decode: bool = False) -> list[Prob
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ttp_rl.data.check", description="Check a ttp_rl LeRobot dataset.")
     parser.add_argument("root", help="the dataset folder (holding meta/info.json)")
-    parser.add_argument("--decode", action="store_true", help="decode every video frame too")
+    parser.add_argument("--decode", action="store_true",
+                        help="decode every video frame (and check the videos' sha256) too")
     args = parser.parse_args(argv)
     problems = check_dataset(args.root, decode=args.decode)
     for p in problems:

@@ -23,7 +23,9 @@ A feature spec is LeRobot's dict ``{"dtype": ..., "shape": [...], "names": ...}`
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import hashlib
+import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +53,8 @@ __all__ = [
     "DEFAULT_FEATURES",
     "TTP_INFO_KEY",
     "EMBODIMENT_COLUMN",
+    "VIDEO_SHA256_KEY",
+    "file_sha256",
     "INFO_PATH",
     "STATS_PATH",
     "V3_DATA_PATH",
@@ -63,6 +67,8 @@ __all__ = [
     "V21_TASKS_PATH",
     "V21_EPISODES_STATS_PATH",
     "Problem",
+    "DatasetError",
+    "MissingFileError",
     "image_feature",
     "camera_of",
     "mano_feature",
@@ -117,6 +123,8 @@ DEFAULT_FEATURES: dict[str, dict] = {
 TTP_INFO_KEY = "ttp_rl"
 #: Per-episode embodiment name column / field in the episodes metadata.
 EMBODIMENT_COLUMN = "embodiment"
+#: Field of info.json's ttp_rl entry: video file (relative to the root) -> its sha256 (hex).
+VIDEO_SHA256_KEY = "video_sha256"
 
 # -- Paths -----------------------------------------------------------------------------------
 INFO_PATH = "meta/info.json"
@@ -151,6 +159,15 @@ def mano_feature(side: str, field: str) -> str:
     if field not in MANO_FIELDS:
         raise ValueError(f"unknown MANO field {field!r}; expected one of {tuple(MANO_FIELDS)}")
     return f"observation.mano.{side}.{field}"
+
+
+def file_sha256(path) -> str:
+    """The sha256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def is_video(spec: Mapping) -> bool:
@@ -232,9 +249,40 @@ class Problem:
             where.append(f"frame {self.frame}")
         if self.key is not None:
             where.append(f"key {self.key}")
+        message = one_line(self.message)  # a library's error text may hold line breaks
         if not where:
-            return f"{self.file}: {self.message}"
-        return f"{self.file}: {' '.join(where)}: {self.message}"
+            return f"{self.file}: {message}"
+        return f"{self.file}: {' '.join(where)}: {message}"
+
+
+class DatasetError(ValueError):
+    """A corrupt or inconsistent dataset file (raised by the reader and the frame cache).
+
+    Args:
+        problems: what is wrong (at least one :class:`Problem`, or a message).
+
+    Attributes:
+        problems: every problem found; the message is one line: the first of them (naming file,
+            episode, frame and key where known) and how many more there are.
+    """
+
+    def __init__(self, problems: Problem | Sequence[Problem] | str) -> None:
+        if isinstance(problems, str):
+            problems = [Problem("", problems)]
+        self.problems = [problems] if isinstance(problems, Problem) else list(problems)
+        first = self.problems[0]
+        text = str(first) if first.file else first.message
+        more = len(self.problems) - 1
+        super().__init__(one_line(text) + (f" (and {more} more problem(s))" if more else ""))
+
+
+class MissingFileError(DatasetError, FileNotFoundError):
+    """A file the dataset needs (or its metadata points at) does not exist."""
+
+
+def one_line(text: str) -> str:
+    """``text`` with its line breaks (e.g. of a library's error) folded into spaces."""
+    return re.sub(r"\s*\n\s*", " ", text.strip())
 
 
 def column_problems(
@@ -293,8 +341,9 @@ def column_problems(
                 Problem(file, f"wrong dtype: expected {want}, got {arr.dtype}", episode, None, name)
             )
             continue
+        width = int(np.prod(shape))  # explicit: a column of 0 rows has no -1 to infer
         if arr.dtype.kind == "f":
-            bad = ~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1)
+            bad = ~np.isfinite(arr).reshape(arr.shape[0], width).all(axis=1)
             if bad.any():
                 frames = np.flatnonzero(bad)
                 problems.append(
@@ -304,11 +353,11 @@ def column_problems(
             rng = value_range(name)
             if rng is not None:
                 with np.errstate(invalid="ignore"):
-                    out = ((arr < rng[0]) | (arr > rng[1])).reshape(arr.shape[0], -1)
+                    out = ((arr < rng[0]) | (arr > rng[1])).reshape(arr.shape[0], width)
                 rows = np.flatnonzero(out.any(axis=1))
                 if rows.size:
                     r = rows[0]
-                    vals = arr.reshape(arr.shape[0], -1)[r][out[r]]
+                    vals = arr.reshape(arr.shape[0], width)[r][out[r]]
                     problems.append(
                         Problem(file, f"values outside [{rng[0]:g}, {rng[1]:g}] in {rows.size} "
                                 f"frame(s){_more(rows)}, e.g. {float(vals[0])!r}", episode,

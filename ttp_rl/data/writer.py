@@ -69,7 +69,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def _atomic_parquet(path: Path, table: pa.Table) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table, tmp)
+    pq.write_table(table, tmp, write_page_checksum=True)  # readers verify them: garbled pages raise
     os.replace(tmp, path)
 
 
@@ -270,7 +270,7 @@ class LeRobotWriter:
         if self._pq is None:
             path = self.root / lf.V3_DATA_PATH.format(**cf)
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._pq = pq.ParquetWriter(path, table.schema)
+            self._pq = pq.ParquetWriter(path, table.schema, write_page_checksum=True)
         self._pq.write_table(table)
         row["data/chunk_index"], row["data/file_index"] = cf["chunk_index"], cf["file_index"]
         row["dataset_from_index"], row["dataset_to_index"] = self._total, self._total + len(table)
@@ -384,12 +384,16 @@ class LeRobotWriter:
         else:
             info["data_files_size_in_mb"] = 100
             info["video_files_size_in_mb"] = 500
+        videos = sorted((self.root / "videos").rglob("*.mp4")) if self.video_keys else []
         info[lf.TTP_INFO_KEY] = {
             "format_version": 1,
             "embodiments": sorted({r[lf.EMBODIMENT_COLUMN] for r in self._episodes}),
             "hands": list(HAND_NAMES),
             "num_taxels": NUM_TAXELS,
             "action_dim": ACTION_DIM,
+            # mp4 has no checksums (a flipped bit can decode to plausible wrong frames): readers
+            # compare these (parquet files carry page checksums instead)
+            lf.VIDEO_SHA256_KEY: {p.relative_to(self.root).as_posix(): lf.file_sha256(p) for p in videos},
         }
         return info
 
