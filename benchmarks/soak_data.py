@@ -240,7 +240,9 @@ def main(argv: list[str] | None = None) -> dict:
                 continue
             row = {s: res[s]["verdict"] for s in STAGES}
             row["check_fast"] = res["check_fast"]
-            row["message"] = res["reader"]["message"] or res["check"]["message"]
+            for s in STAGES:  # paths relative to the dataset copy, as the JSON line shows them
+                res[s]["message"] = res[s]["message"].replace(f"{work / case.name / 'ds'}/", "")
+            row["message"] = (res["reader"]["message"] or res["check"]["message"])[:200]
             harmless = all(res[s]["verdict"] == "harmless" for s in STAGES)
             for s in STAGES:
                 if res[s]["verdict"] != "rejected" and not harmless:

@@ -41,7 +41,7 @@ def test_quick_fuzz_rejects_every_case_cleanly(bench, capsys):
     assert result["rejected_cleanly"] == result["cases"]
     for name, row in result["by_case"].items():
         assert (row["check"], row["reader"], row["sampler"]) == ("rejected",) * 3, name
-        assert "\n" not in row["message"] and row["message"].startswith("/"), name
+        assert "\n" not in row["message"] and row["message"].startswith(("data/", "meta/", "videos/")), name
     # a few messages in full: file, episode, frame, key and the expected value
     by = result["by_case"]
     assert "episode 1 frame " in by["nan_state"]["message"] and "key observation.state: non-finite" in by["nan_state"]["message"]
