@@ -162,9 +162,18 @@ def _stages(root: Path, where, cache: Path, timeout: int, clean_digests: dict | 
     return out
 
 
-def _child(conn, case, clean: Path, work: Path, seed: int, index: int, timeout: int,
-           clean_digests: dict | None) -> None:
+def _case(name: str, version: str) -> _corruptions.Case:
+    """A case by name (what a child receives: the catalogue's functions do not pickle)."""
+    if name == f"clean_{version}":
+        return _clean_case(version)
+    return next(c for c in _corruptions.CASES if c.name == name)
+
+
+def _child(conn, case, version: str, clean: Path, work: Path, seed: int, index: int,
+           timeout: int, clean_digests: dict | None) -> None:
     import av
+
+    case = _case(case, version) if isinstance(case, str) else case
 
     av.logging.set_level(av.logging.PANIC)  # garbled files make ffmpeg chatty
     logging.getLogger("ttp_rl").setLevel(logging.ERROR)
@@ -183,14 +192,20 @@ def _child(conn, case, clean: Path, work: Path, seed: int, index: int, timeout: 
 
 def run_case(case, clean: Path, work: Path, *, seed: int, index: int, timeout: int,
              clean_digests: dict | None = None) -> dict:
-    """The three stages' results for one case, in a forked child (killed after 3 timeouts).
+    """The three stages' results for one case, in a child process (killed after 3 timeouts).
 
     ``clean_digests``: the reader's and the sampler's digests of the clean dataset; a stage that
     accepts a corrupted copy and reads exactly those is ``harmless`` (the bytes changed were
     ones nothing reads, e.g. a parquet footer's statistics), anything else it accepts fails."""
-    ctx = mp.get_context("fork")
+    # forkserver: a child forked from a clean server process. A fork of the caller itself can
+    # deadlock when the caller holds threads (a test suite's encoders, torch's pools): seen here
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["torch", "ttp_rl.data.check", "ttp_rl.data.samples"])
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(send, case, clean, work, seed, index, timeout, clean_digests))
+    # the catalogue's cases go by name; another case (a test's own) must pickle
+    known = case.name == f"clean_{case.version}" or any(c is case for c in _corruptions.CASES)
+    proc = ctx.Process(target=_child, args=(send, case.name if known else case, case.version,
+                                            clean, work, seed, index, timeout, clean_digests))
     proc.start()
     send.close()
     if recv.poll(3 * timeout + 30):

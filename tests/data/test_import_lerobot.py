@@ -66,7 +66,7 @@ def test_an_inspire_arm_with_cell_grid_touch_and_its_own_embodiment(hand_source,
     src, eps, emb_file = hand_source
     dst = tmp_path / "ttp"
     assert import_main([str(src), str(dst), "--embodiment", str(emb_file),
-                        "--tactile", "right=observation.tactile.grid"]) == 0
+                        "--tactile", "right=observation.tactile.grid:cell_grid"]) == 0
     assert check_dataset(dst) == []
     stored = yaml.safe_load((dst / EMBODIMENTS_DIR / "test_import_arm_inspire.yaml").read_text())
     assert stored["tactile"]["options"]["grids"] == ARM_HAND["tactile"]["options"]["grids"]
@@ -122,6 +122,10 @@ def test_bad_imports_are_refused_naming_the_key(gripper_source, hand_source, tmp
     with pytest.raises(ValueError, match=r"key observation.tactile.right: no such feature"):
         import_lerobot(src, tmp_path / "b", embodiment="franka_gripper",
                        tactile={"right": "observation.tactile.right"})
+    with pytest.raises(ValueError, match=r"'franka_gripper' has a 'gripper_gel_pad' sensor, not "
+                                         r"'inspire_piezo'"):
+        import_lerobot(src, tmp_path / "b2", embodiment="franka_gripper",
+                       tactile={"right": "action:inspire_piezo"})
     with pytest.raises(ValueError, match=r"embodiment 'libero' has no sensor on the right hand"):
         import_lerobot(src, tmp_path / "c", embodiment="libero", tactile={"right": "action"})
     hand, _, emb_file = hand_source

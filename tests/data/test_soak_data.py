@@ -1,7 +1,6 @@
 """The loader fuzz (benchmarks/soak_data.py), short version: every corruption of its quick subset
 is rejected cleanly by the check, the reader and the training sampler; the clean datasets pass."""
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -15,14 +14,12 @@ BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"
 
 @pytest.fixture(scope="module")
 def bench():
-    sys.path.insert(0, str(BENCH_DIR))  # the benchmark imports its catalogue modules by name
-    try:
-        spec = importlib.util.spec_from_file_location("soak_data", BENCH_DIR / "soak_data.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.path.remove(str(BENCH_DIR))
+    # imported by name (its catalogue modules are imported so, and its child processes unpickle
+    # their target function from sys.modules["soak_data"])
+    sys.path.insert(0, str(BENCH_DIR))
+    import soak_data
+
+    return soak_data
 
 
 def test_catalogue_has_30_distinct_corruptions(bench):
@@ -60,6 +57,18 @@ def test_a_bare_error_or_a_silent_accept_is_a_failure(bench, tmp_path):
     assert bench.judge(ValueError(f"{path}: episode 1 frame 2 key action: NaN"), tmp_path, where)[0] == "rejected"
 
 
+def _add_one(a):
+    a[2, 5] += 1.0
+
+
+def _plausible_edit(root, rng):  # at module level: the fuzz's child process unpickles it
+    import _corruptions as c
+    import _soak_dataset as sd
+
+    sd.edit_values(root / sd.DATA[0], "observation.state", _add_one)
+    return c.Where((sd.DATA[0],), episode=0, frame=2, key="observation.state")
+
+
 def test_a_plausible_value_change_is_reported_as_accepted(bench, tmp_path):
     """The fuzz's other half: a change no loader can see (a finite state value replaced by
     another) is accepted -- the digest of what is read differs from the clean one, so it is a
@@ -69,13 +78,7 @@ def test_a_plausible_value_change_is_reported_as_accepted(bench, tmp_path):
     res = bench.run_case(bench._clean_case("v3.0"), clean, tmp_path, seed=0, index=0, timeout=60)
     digests = {s: res[s]["digest"] for s in ("reader", "sampler")}
 
-    def edit(root, rng):
-        def change(a):
-            a[2, 5] += 1.0
-        sd.edit_values(root / sd.DATA[0], "observation.state", change)
-        return c.Where((sd.DATA[0],), episode=0, frame=2, key="observation.state")
-
-    case = c.Case("plausible_state_change", "v3.0", edit, quick=False)
+    case = c.Case("plausible_state_change", "v3.0", _plausible_edit, quick=False)
     res = bench.run_case(case, clean, tmp_path, seed=0, index=1, timeout=60, clean_digests=digests)
     assert [res[s]["verdict"] for s in ("check", "reader", "sampler")] == ["accepted"] * 3
     assert res["reader"]["digest"] != digests["reader"] and res["sampler"]["digest"] != digests["sampler"]

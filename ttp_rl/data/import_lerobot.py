@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--map", action="append", default=[], metavar="ROLE=FEATURE",
                    help="state=... / action=... (defaults: observation.state, action)")
     p.add_argument("--tactile", action="append", default=[], metavar="HAND=FEATURE",
-                   help="right=<feature> / left=<feature>: the native tactile feature of a hand")
+                   help="right=<feature>[:<sensor kind>]: the native tactile feature of a hand")
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")

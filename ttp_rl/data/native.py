@@ -53,8 +53,9 @@ class NativeView:
     Keyword Args:
         embodiment: a registered name or an embodiment file (``.yaml``).
         state / action: the native state and action features (``[native_dim]`` each).
-        tactile: hand (``left`` / ``right``) -> the native tactile feature its sensor reads;
-            hands not named have no touch (availability False). Without it, ttp_rl's own
+        tactile: hand (``left`` / ``right``) -> the native tactile feature its sensor reads
+            (``"<feature>"``, or ``"<feature>:<sensor kind>"``, the kind checked against the
+            embodiment's); hands not named have no touch (availability False). Without it, ttp_rl's own
             ``observation.tactile.<hand>`` ``[351]`` features are taken as they are (available).
 
     A state or action of 200 dims where the embodiment's native vector is shorter is taken as
@@ -69,7 +70,14 @@ class NativeView:
         self.source = dataset
         self.emb = get_embodiment(embodiment)
         self.state_key, self.action_key = state, action
-        self.tactile = dict(tactile or {})
+        self.tactile = {}
+        for hand, value in dict(tactile or {}).items():  # "<feature>" or "<feature>:<sensor kind>"
+            key, _, kind = str(value).partition(":")
+            if kind and kind != self.emb.tactile_sensor:
+                raise ValueError(f"tactile {hand}={value}: embodiment {self.emb.name!r} has a "
+                                 f"{self.emb.tactile_sensor!r} sensor, not {kind!r} (describe "
+                                 "your sensor in an embodiment file)")
+            self.tactile[hand] = key
         #: hands whose reading is already ttp_rl's [351] feature (a dataset with the unified
         #: touch but no availability flags): used as is, available
         self.unified_touch = [] if self.tactile else [
@@ -114,6 +122,34 @@ class NativeView:
     def task(self, episode: int) -> str:
         return self.source.task(episode)
 
+    # -- what the checker and the frame cache ask of a dataset: the source's own problems, and
+    # those of the mapped columns
+    @property
+    def metadata_problems(self) -> list:
+        return self.source.metadata_problems
+
+    def row_count_problems(self) -> list:
+        return self.source.row_count_problems()
+
+    def _native_names(self, names: Iterable[str] = ()) -> list[str]:
+        return list(dict.fromkeys([self.state_key, self.action_key, *self.tactile.values(),
+                                   *(lf.TACTILE_BY_HAND[h] for h in self.unified_touch),
+                                   *(n for n in names if n in lf.DEFAULT_FEATURES)]))
+
+    def episode_problems(self, episode: int, columns: dict[str, np.ndarray],
+                         names: Iterable[str] | None = None) -> list:
+        """The source episode's problems (its native columns, bookkeeping, undeclared columns)
+        and the mapped ``columns``' (shapes, finite values, touch in [0, 1])."""
+        names = list(self.numeric_features) if names is None else list(names)
+        native = self._native_names(names)
+        out = self.source.episode_problems(
+            episode, self.source.numpy_columns(episode, native, validate=False), native)
+        specs = {n: self.features[n] for n in columns
+                 if n in self.features and n not in lf.DEFAULT_FEATURES}
+        out += lf.column_problems(columns, specs, file=str(self.episodes[episode].data_file),
+                                  episode=episode, length=self.episodes[episode].length)
+        return out
+
     def embodiment(self, episode: int) -> str:
         return self.emb.name
 
@@ -147,11 +183,8 @@ class NativeView:
                       validate: bool = True) -> dict[str, np.ndarray]:
         """The episode's unified columns (``names``: default every numeric feature)."""
         names = list(self.numeric_features) if names is None else list(names)
-        native = [self.state_key, self.action_key, *self.tactile.values(),
-                  *(lf.TACTILE_BY_HAND[h] for h in self.unified_touch)]
         books = [n for n in names if n in lf.DEFAULT_FEATURES]
-        cols = self.source.numpy_columns(episode, [*dict.fromkeys(native), *books],
-                                         validate=validate)
+        cols = self.source.numpy_columns(episode, self._native_names(names), validate=validate)
         T = self.episodes[episode].length
         out: dict[str, np.ndarray] = {k: cols[k] for k in books if k in cols}
         out[lf.STATE] = self._unified(cols[self.state_key], self.state_key, episode)
