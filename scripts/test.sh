@@ -2,8 +2,8 @@
 # Install what is missing, then run the test suite: the README's test command and what CI runs.
 #
 #   bash scripts/test.sh                 # the whole suite, simulator and `slow` tests included
-#                                        # (once installed: 9 min on a 2-core Zen 4 EPYC,
-#                                        # 5-7 on a 2-core Xeon with AMX)
+#                                        # (once installed: 14 min on a 2-core Zen 4 EPYC,
+#                                        # 5-7 on a 2-core Xeon with AMX at 496 tests)
 #   TTP_RL_TEST_FAST=1 bash scripts/test.sh   # skip the tests marked `slow`
 #   bash scripts/test.sh tests/hand      # extra pytest arguments are passed through
 set -euo pipefail
