@@ -41,6 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _config_check import check_overrides  # noqa: E402
 from _posttrain_init import resolve_init  # noqa: E402
+from _user_data import checked_dataset, native_mapping  # noqa: E402
 
 log = logging.getLogger("posttrain")
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
@@ -159,28 +160,6 @@ def _summary(m: dict) -> str:
     return "\n".join(rows)
 
 
-def _own_dataset(d: DictConfig) -> Path:
-    """``data.path``: a LeRobot dataset of the user's robot (checked first)."""
-    from ttp_rl.data.check import check_dataset
-
-    root = Path(d.path).expanduser()
-    if not root.is_dir():
-        raise SystemExit(f"data.path={str(root)!r}: no such directory (expected a LeRobot dataset)")
-    problems = check_dataset(root, native=_native(d))
-    if problems:
-        lines = "\n  ".join(str(p) for p in problems[:20])
-        raise SystemExit(f"data.path={str(root)!r} fails the dataset check:\n  {lines}")
-    return root
-
-
-def _native(d: DictConfig) -> dict | None:
-    """``data.embodiment`` (+ ``data.tactile``): the mapping of a native-space dataset."""
-    if d.get("embodiment") is None:
-        return None
-    tactile = OmegaConf.to_container(d.tactile, resolve=True) if d.get("tactile") else {}
-    return {"embodiment": str(d.embodiment), "tactile": tactile}
-
-
 def _write_metrics(run_dir: Path, metrics: dict) -> None:
     tmp = run_dir / "metrics.json.tmp"
     tmp.write_text(json.dumps(metrics, indent=2))
@@ -227,7 +206,7 @@ def run(cfg: DictConfig) -> dict:
     t_demo = time.perf_counter()
     own = d.get("path") is not None  # your own robot's dataset: no demos, no simulator
     if own:
-        root, reused = _own_dataset(d), True
+        root, reused = checked_dataset(d), True
     else:
         root, reused = ensure_demos(spec.name, episodes=cfg.demos.episodes, seed=cfg.demos.seed,
                                     env_kwargs=env_kwargs(task, rgb=True, history=0, stride=1),
@@ -243,7 +222,7 @@ def run(cfg: DictConfig) -> dict:
     ds = TactileChunkDataset(root, split="train", chunk=d.chunk, history=d.history,
                              stride=d.stride, val_fraction=d.val_fraction,
                              image_size=(config.image_size, config.image_size), seed=cfg.seed,
-                             native=_native(d) if own else None)
+                             native=native_mapping(d) if own else None)
     dims = delta_dims(bool(d.delta_actions))
     norms = {"state": fit_state_normalizer(ds, mode=d.normalization),
              "action": _fit_chunk_normalizer(ds, dims, d.normalization)}
@@ -299,7 +278,7 @@ def run(cfg: DictConfig) -> dict:
     train_metrics = {"steps": result.steps, "wall_s": result.wall_s, "budget": sized.as_dict(),
                      "last": result.history[-1] if result.history else None}
     if own:  # no simulator of the user's robot: trained, not evaluated
-        metrics = {"data": {"path": str(root), "native": _native(d), "episodes": len(ds.episodes),
+        metrics = {"data": {"path": str(root), "native": native_mapping(d), "episodes": len(ds.episodes),
                             "samples": len(ds)},
                    "init": init, "tactile": bool(cfg.tactile), "precision": precision.as_dict(),
                    "train": train_metrics, "evaluated": False,

@@ -38,6 +38,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _config_check import check_overrides  # noqa: E402
+from _user_data import checked_dataset, native_mapping  # noqa: E402
 
 log = logging.getLogger("pretrain_bc")
 #: at most this share of train.time_budget_s goes to validation; a slower machine validates on
@@ -49,30 +50,11 @@ MOTION_KEYS = ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_
 
 
 def _dataset_root(cfg: DictConfig) -> Path:
-    from ttp_rl.data.check import check_dataset
     from ttp_rl.data.synthetic import ensure_default_dataset
 
     if cfg.data.path is None:
         return ensure_default_dataset(cfg.data.cache_dir)
-    root = Path(cfg.data.path).expanduser()
-    if not root.is_dir():
-        raise SystemExit(f"data.path={str(root)!r}: no such directory (expected a LeRobot dataset)")
-    problems = check_dataset(root, native=_native(cfg.data))
-    if problems:
-        lines = "\n  ".join(str(p) for p in problems[:20])
-        more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
-        raise SystemExit(f"data.path={str(root)!r} fails the dataset check:\n  {lines}{more}\n"
-                         f"(run: python -m ttp_rl.data.check {root})")
-    return root
-
-
-def _native(d: DictConfig) -> dict | None:
-    """``data.embodiment`` (+ ``data.tactile``): the mapping of a native LeRobot dataset, read
-    on the fly (:class:`ttp_rl.data.native.NativeView`)."""
-    if d.get("embodiment") is None:
-        return None
-    tactile = OmegaConf.to_container(d.tactile, resolve=True) if d.get("tactile") else {}
-    return {"embodiment": str(d.embodiment), "tactile": tactile}
+    return checked_dataset(cfg.data)
 
 
 def _model_config(cfg: DictConfig):
@@ -195,7 +177,7 @@ def run(cfg: DictConfig) -> dict:
         root = Path(obj[0])
     d = cfg.data
     common = dict(chunk=d.chunk, history=d.history, stride=d.stride, val_fraction=d.val_fraction,
-                  seed=cfg.seed, native=_native(d) if d.path is not None else None)
+                  seed=cfg.seed, native=native_mapping(d) if d.path is not None else None)
     config = _model_config(cfg)
     size = (config.image_size, config.image_size)
     train_ds = TactileChunkDataset(root, split="train", fraction=d.fraction, image_size=size, **common)

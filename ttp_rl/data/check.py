@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.lerobot_format import DatasetError
+from ttp_rl.data.native import NativeView, is_native, parse_pairs
 from ttp_rl.data.reader import TactileDataset, open_dataset
 from ttp_rl.data.video import count_frames, decode_frames, video_shape
 
@@ -125,8 +126,6 @@ def check_dataset(root: str | os.PathLike, *, decode: bool = False,
             (``embodiment``, optionally ``state``, ``action``, ``tactile``). A native dataset
             checked without it is one problem saying what to pass.
     """
-    from ttp_rl.data.native import NativeView, is_native
-
     root = Path(root)
     try:
         ds = source = open_dataset(root, strict=False)
@@ -181,10 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     native = None
     if args.embodiment is not None:
-        tactile = dict(t.split("=", 1) for t in args.tactile if "=" in t)
-        if len(tactile) != len(args.tactile):
-            parser.error(f"--tactile {args.tactile}: expected HAND=FEATURE")
-        native = {"embodiment": args.embodiment, "tactile": tactile}
+        try:
+            native = {"embodiment": args.embodiment,
+                      "tactile": parse_pairs(args.tactile, option="tactile")}
+        except ValueError as e:
+            parser.error(str(e))
     problems = check_dataset(args.root, decode=args.decode, native=native)
     for p in problems:
         sys.stdout.write(f"{p}\n")

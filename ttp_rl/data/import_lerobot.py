@@ -32,6 +32,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ttp_rl.data import lerobot_format as lf
+from ttp_rl.data.native import parse_pairs
 
 __all__ = ["import_lerobot", "EMBODIMENTS_DIR", "main"]
 
@@ -103,16 +104,6 @@ def _write(view, root: Path) -> Path:
     return writer.finalize()
 
 
-def _pairs(items: list[str], what: str) -> dict[str, str]:
-    out = {}
-    for item in items:
-        k, sep, v = item.partition("=")
-        if not sep or not k or not v:
-            raise SystemExit(f"--{what} {item!r}: expected NAME=FEATURE")
-        out[k] = v
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m ttp_rl.data.import_lerobot",
                                 description=__doc__.split("\n\n")[0])
@@ -127,13 +118,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    roles = _pairs(args.map, "map")
+    try:
+        roles = parse_pairs(args.map, option="map")
+        tactile = parse_pairs(args.tactile, option="tactile")
+    except ValueError as e:
+        p.error(str(e))
     unknown = set(roles) - {"state", "action"}
     if unknown:
-        raise SystemExit(f"--map: unknown role(s) {sorted(unknown)}; expected state, action")
+        p.error(f"--map: unknown role(s) {sorted(unknown)}; expected state, action")
     try:
-        import_lerobot(args.src, args.dst, embodiment=args.embodiment,
-                       tactile=_pairs(args.tactile, "tactile"), overwrite=args.overwrite, **roles)
+        import_lerobot(args.src, args.dst, embodiment=args.embodiment, tactile=tactile,
+                       overwrite=args.overwrite, **roles)
     except (ValueError, KeyError, FileNotFoundError, FileExistsError) as e:
         sys.stderr.write(f"import_lerobot: {e}\n")
         return 1

@@ -28,12 +28,24 @@ import torch
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.keys import ACTION_DIM, HAND_NAMES, NUM_TAXELS
 
-__all__ = ["NativeView", "native_view", "is_native"]
+__all__ = ["NativeView", "native_view", "is_native", "parse_pairs"]
 
 
 def is_native(ds) -> bool:
     """Whether an opened dataset lacks ttp_rl's unified-space features (masks, availability)."""
     return not any(k in ds.features for k in (lf.STATE_MASK, lf.ACTION_MASK, lf.TACTILE_AVAILABLE))
+
+
+def parse_pairs(items: Iterable[str], *, option: str) -> dict[str, str]:
+    """Command-line ``NAME=FEATURE`` items (``--tactile right=...``, ``--map state=...``) -> a
+    dict; a malformed one raises ``ValueError`` naming the option and the item."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not (sep and name and value):
+            raise ValueError(f"--{option} {item!r}: expected NAME=FEATURE")
+        out[name] = value
+    return out
 
 
 def native_view(root: str | os.PathLike, **mapping) -> NativeView:
