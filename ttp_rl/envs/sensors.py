@@ -117,6 +117,7 @@ class TactileSensors:
             self.sensors.append(build_sensor(spec, scene, robot, control_dt=control_dt,
                                              gravity=gravity))
         self.hands = [keys.HAND_NAMES.index(s.hand) for s in self.specs]
+        self.contacts: list = []  # the last pass's contacts, all of them
         self.rest_contacts: list = []
 
     def __len__(self) -> int:
@@ -135,11 +136,12 @@ class TactileSensors:
         """Zero every reading and reseed the noise (sensor ``k`` gets ``seed + k``)."""
         for k, sensor in enumerate(self.sensors):
             sensor.reset(seed=None if seed is None else int(seed) + k)
+        self.contacts = []
         self.rest_contacts = []
 
     def capture(self) -> None:
         """One contact pass: every sensor reads this step's contacts."""
-        contacts = self.scene.px.get_contacts()
+        self.contacts = contacts = self.scene.px.get_contacts()
         for sensor in self.sensors:
             sensor.capture(contacts)
         if not self.sensors:

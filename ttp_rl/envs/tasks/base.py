@@ -4,6 +4,13 @@ A task class mixes :class:`TactileTask` in before ManiSkill's ``BaseEnv`` (or a 
 and sets ``task_spec`` (:class:`~ttp_rl.envs.task_spec.TaskSpec`). Its ``_load_scene`` calls
 :meth:`TactileTask.load_tactile` once the robot and objects exist; the sensors then capture after
 every control step, and :meth:`TactileTask.reset_tactile` zeroes them at an episode's start.
+
+A task whose events depend on contact forces (a chip that breaks, a mark wiped off, a patch of
+skin peeled) overrides :meth:`TactileTask.on_control_step`, called after every control step
+once the sensors have read it, and reads that step's contacts from
+:meth:`TactileTask.step_contacts` (the sensors' own pass, so no second ``get_contacts()``; one of
+its own when the task is built without touch): its events then do not depend on whether the
+sensors are on.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ class TactileTask:
         """``tactile=False``: the same scene without its sensors (no contact pass, no readings;
         e.g. to measure what touch costs, ``benchmarks/bench_env.py``)."""
         self.tactile_enabled = bool(tactile)
+        self._own_contacts = None
         super().__init__(*args, **kwargs)
 
     @property
@@ -51,6 +59,19 @@ class TactileTask:
         """Zero the readings (``options["tactile_seed"]`` reseeds the noise)."""
         self.tactile_sensors.reset(seed=None if options is None else options.get("tactile_seed"))
 
+    def step_contacts(self) -> list:
+        """This control step's PhysX contacts (all of them; read once per step)."""
+        if self.tactile_enabled and self.tactile_sensors.specs:
+            return self.tactile_sensors.contacts
+        if self._own_contacts is None:
+            self._own_contacts = self.scene.px.get_contacts()
+        return self._own_contacts
+
+    def on_control_step(self) -> None:
+        """A task's per-step events (after the sensors' capture); nothing by default."""
+
     def _after_control_step(self):
+        self._own_contacts = None
         if self.tactile_enabled:
             self.tactile_sensors.capture()
+        self.on_control_step()
