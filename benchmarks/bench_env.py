@@ -23,11 +23,12 @@ sensor (contact read-out + gel model + projection to 351 taxels), in the wrapper
 ManiSkillTactileEnv: everything outside ManiSkill's own step / evaluation / reset and the sensor)
 and in ManiSkill's resets, plus the resets per 1000 steps of both envs.
 
-SoftHard-v1 (``--no-soft-hard`` skips it): through ManiSkillTactileEnv with its 17 Inspire cell
-arrays vs the same ManiSkill task built with ``tactile=False`` (the same panda + Inspire hand and
-scene, no sensors) through its gymnasium API, both ``pd_ee_pose`` with the same stream of
-palm-down targets over and onto the object and random finger closures (so both simulate the
-same contacts), 200-step episodes, the scene rebuilt at every reset in both.
+The tasks of ``--tasks`` (default ``SoftHard``; ``all``: every registered task but the PlugIn
+ones): each through ManiSkillTactileEnv with its sensors vs the same ManiSkill task built with
+``tactile=False`` (the same robot and scene, no sensors) through its gymnasium API, both
+replaying the task's scripted expert's controller actions (recorded once, with touch: the hand
+meets the objects as the task intends, and both envs simulate the same contacts), 200-step
+episodes, the scene rebuilt at every reset in both.
 
 ManiSkillTactileEnv runs TorchRL's public step path unless ``--fast-step``
 (``ManiSkillTactileEnv(fast_step=True)``: its own step path on tensordict's internals).
@@ -35,8 +36,8 @@ ManiSkillTactileEnv runs TorchRL's public step path unless ``--fast-step``
 The LAST line printed is one JSON object:
 ``{"plugcharger_steps_per_s", "tactile_plugin_steps_per_s", "ratio", "sensor_us_per_step",
 "wrapper_us_per_step", "reset_us_per_step", "cpu_ratio", "plugcharger_resets_per_1k",
-"tactile_plugin_resets_per_1k", "repeats", "soft_hard": {"maniskill_steps_per_s",
-"tactile_steps_per_s", "ratio", "sensor_us_per_step", "cpu_ratio", "resets_per_1k", "repeats"},
+"tactile_plugin_resets_per_1k", "repeats", "tasks": {name: {"env_id", "maniskill_steps_per_s",
+"tactile_steps_per_s", "ratio", "sensor_us_per_step", "cpu_ratio", "resets_per_1k", "repeats"}},
 "camera": {the PlugIn figures for obs_mode="rgb"}, "machine"}``.
 """
 
@@ -44,7 +45,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import time
 
@@ -186,38 +186,54 @@ def bench_tactile(env, steps: int, seed: int) -> dict:
     }
 
 
-def _press_actions(steps: int, seed: int) -> list[torch.Tensor]:
-    """SoftHard's action stream (``pd_ee_pose``: tcp position, XYZ Euler angles, 6 hand joints):
-    the palm-down tcp moving among random targets over and onto the object, the fingers among
-    random closures, so both envs simulate the same contacts."""
-    g = torch.Generator().manual_seed(seed)
-    low = torch.tensor([0.60, -0.04, -0.01])  # root frame (m): on and over the object
-    high = torch.tensor([0.67, 0.04, 0.08])
-    out, target = [], None
-    for t in range(steps):
-        if t % 10 == 0:  # a new target every 10 steps
-            target = low + (high - low) * torch.rand(3, generator=g)
-            hand = -torch.rand(6, generator=g) * torch.tensor([1.3, 0.48, 1.3, 1.3, 1.3, 1.3])
-        out.append(torch.cat([target, torch.tensor([math.pi, 0.0, 0.0]), hand]))
-    return out
+def expert_actions(env_id: str, steps: int, seed: int) -> list[torch.Tensor]:
+    """``steps`` controller actions of the task's scripted expert (with its touch), recorded at
+    ManiSkill's ``_step_action`` while it runs through ManiSkillTactileEnv, episode after
+    episode: a stream that makes the hand meet the task's objects as the task intends."""
+    from ttp_rl.envs.tasks import get_task
+    from ttp_rl.envs.transforms import make_tactile_env
+
+    spec = get_task(env_id)
+    env = make_tactile_env(env_id, history_length=0, max_episode_steps=EPISODE_STEPS)
+    expert = spec.make_expert(seed=seed, embodiment=spec.embodiment)
+    ms, recorded = env.base_env.ms_env, []
+    step_action = ms._step_action
+
+    def record(action):
+        if action is not None:
+            recorded.append(torch.as_tensor(action).reshape(-1).clone())
+        return step_action(action)
+
+    ms._step_action = record
+    try:
+        env.set_seed(seed)
+        td = env.reset()
+        while len(recorded) < steps:
+            _, td = env.step_and_maybe_reset(expert(td))
+    finally:
+        env.close()
+    return recorded[:steps]
 
 
-def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) -> dict:
-    """SoftHard-v1 through ManiSkillTactileEnv (the 17 cell arrays on) vs the same ManiSkill
-    task with ``tactile=False`` (the same hand and scene, no sensors) through its gymnasium
-    API, in one process; the same action stream (:func:`_press_actions`)."""
+def run_task(env_id: str, steps: int, repeats: int, seed: int, fast_step: bool = False) -> dict:
+    """A tactile task through ManiSkillTactileEnv (its sensors on) vs the same ManiSkill task
+    with ``tactile=False`` (the same robot and scene, no sensors) through its gymnasium API, in
+    one process, both replaying the scripted expert's controller actions
+    (:func:`expert_actions`), 200-step episodes, the scene rebuilt at every reset in both."""
     import gymnasium as gym
 
     from ttp_rl import keys
     from ttp_rl.envs import ManiSkillTactileEnv
-    from ttp_rl.envs.tasks import task_module
+    from ttp_rl.envs.tasks import get_task, task_module
 
-    task_module("SoftHard-v1")
+    spec = get_task(env_id)
+    task_module(env_id)
+    actions = expert_actions(env_id, steps, seed)
     common = dict(num_envs=1, sim_backend="physx_cpu", render_backend="cpu",
-                  control_mode="pd_ee_pose", reward_mode="sparse")
-    ref = gym.make("SoftHard-v1", obs_mode="state", max_episode_steps=EPISODE_STEPS,
+                  control_mode=spec.control_mode, reward_mode="sparse")
+    ref = gym.make(env_id, obs_mode="state", max_episode_steps=EPISODE_STEPS,
                    tactile=False, **common)
-    ours = ManiSkillTactileEnv("SoftHard-v1", control_mode="pd_ee_pose",
+    ours = ManiSkillTactileEnv(env_id, control_mode=spec.control_mode,
                                max_episode_steps=EPISODE_STEPS, fast_step=fast_step)
 
     def bench_ours(steps: int, seed: int) -> dict:
@@ -228,7 +244,7 @@ def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) 
         projector = _Group([(proj, "forward") for proj in ours.projectors.values()])
         resets = 0
         t, c = time.perf_counter(), time.thread_time()
-        for a in _press_actions(steps, seed):
+        for a in actions[:steps]:
             td.set(keys.ACTION_KEY, a)
             out, td = ours.step_and_maybe_reset(td)
             resets += bool(out.get(("next", "done")))
@@ -238,12 +254,13 @@ def run_soft_hard(steps: int, repeats: int, seed: int, fast_step: bool = False) 
         return {"steps_per_s": steps / total, "cpu_us": cpu / steps * 1e6, "resets": resets,
                 "sensor_us_per_step": (capture.total + projector.total) / steps * 1e6}
 
-    refs, tacs = _alternate(lambda n, sd: bench_gym(ref, _press_actions(n, sd), sd), bench_ours,
+    refs, tacs = _alternate(lambda n, sd: bench_gym(ref, actions[:n], sd), bench_ours,
                             steps, repeats, seed)
     ref.close()
     ours.close()
     ratio, cpu_ratio = _paired(refs, tacs)
     return {
+        "env_id": env_id,
         "maniskill_steps_per_s": round(_median(refs, "steps_per_s"), 1),
         "tactile_steps_per_s": round(_median(tacs, "steps_per_s"), 1),
         "ratio": ratio,
@@ -299,7 +316,10 @@ def main(argv=None) -> dict:
     parser.add_argument("--camera-steps", type=int, default=None, help="steps per camera run")
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--no-camera", action="store_true", help="skip the camera figures")
-    parser.add_argument("--no-soft-hard", action="store_true", help="skip SoftHard-v1")
+    parser.add_argument("--tasks", default="SoftHard",
+                        help="comma-separated tasks measured against themselves without touch "
+                             "('all': every registered task but PlugIn / PlugInAxial, which the "
+                             "PlugCharger comparison covers; '': none)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fast-step", action="store_true",
                         help="ManiSkillTactileEnv(fast_step=True): its own step path on "
@@ -311,9 +331,15 @@ def main(argv=None) -> dict:
     torch.set_num_threads(1)
     result = run("state", steps, repeats, args.seed, args.fast_step)
     print("state:", result, flush=True)
-    if not args.no_soft_hard:
-        result["soft_hard"] = run_soft_hard(steps, repeats, args.seed, args.fast_step)
-        print("soft_hard:", result["soft_hard"], flush=True)
+    from ttp_rl.envs.tasks import TASKS
+
+    names = ([n for n in TASKS if n not in ("PlugIn", "PlugInAxial")] if args.tasks == "all"
+             else [n for n in args.tasks.split(",") if n])
+    result["tasks"] = {}
+    for name in names:
+        result["tasks"][name] = run_task(TASKS[name][1], steps, repeats, args.seed,
+                                         args.fast_step)
+        print(f"{name}:", result["tasks"][name], flush=True)
     if not args.no_camera:
         result["camera"] = run("rgb", cam_steps, max(1, repeats - 1), args.seed, args.fast_step)
         print("camera:", result["camera"], flush=True)

@@ -35,7 +35,7 @@ from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
 from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
 
 __all__ = ["PickPlaceChipsEnv", "PickPlaceChipsOODEnv", "PICK_PLACE_CHIPS", "RACK_XY",
-           "PLATE_XY", "PLATE_RADIUS"]
+           "PLATE_XY", "PLATE_RADIUS", "WAFER"]
 
 PICK_PLACE_CHIPS = TaskSpec(
     name="PickPlaceChips",
@@ -58,12 +58,14 @@ RACK_XY = (0.04, 0.0)
 #: the plate's centre (x, y) (world) and radius (m)
 PLATE_XY = (0.04, -0.16)
 PLATE_RADIUS = 0.06
+#: the OOD split's second fragile object: a wafer's size ranges (m)
+WAFER = {"thickness": (0.006, 0.008), "width": (0.040, 0.045), "bow": (0.001, 0.002)}
 SLOT_DEPTH = 0.006  # how deep the chip stands in the rack (m)
 _CHIP_COLOR = (0.93, 0.78, 0.38, 1.0)
 _BROKEN_COLOR = (0.45, 0.33, 0.15, 1.0)
 
 
-@register_env("PickPlaceChips-v1", max_episode_steps=150)
+@register_env("PickPlaceChips-v1", max_episode_steps=200)
 class PickPlaceChipsEnv(TactileTask, BaseEnv):
     """
     **Task Description:**
@@ -72,13 +74,19 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
     the front and back. The hand pinches the chip's upper part between the thumb and the index
     finger, lifts it out of the rack, carries it over the plate and lets it go.
 
-    The chip is fragile: it breaks when the total normal force of its contacts, smoothed over
-    control steps (``ForceFilter(force_alpha)``), exceeds its break force, drawn per episode
-    from ``break_force``. A broken chip turns brown and the episode fails. The hand's finger
-    drives are compliant (``hand_stiffness``: the pinch force grows with how far the finger is
-    driven past the contact), and where the contact happens depends on the chip's place in the
-    rack and its thickness, which vary by millimetres: the camera does not resolve them, and the
-    break force is not visible at all. Only the arrays tell how hard the fingers press.
+    The chip is fragile: it breaks when the total normal force of the hand's contacts on it,
+    smoothed over control steps (``ForceFilter(force_alpha)``), exceeds its break force, drawn
+    per episode from ``break_force``. (The rack's, the table's and the plate's support do not
+    count: they carry the chip along an edge or a face, the fingertips pinch it.) A broken chip
+    turns brown and the episode fails. The four fingers' drives are compliant
+    (``hand_stiffness``: the pinch force grows with how far the index is driven past the
+    contact; the thumb, the pinch's anvil, keeps the agent's stiff drive), and where the contact
+    happens depends on the chip's place in the rack and its thickness, which vary by
+    millimetres: the camera does not resolve them, and the break force is not visible at all.
+    Only the arrays tell where the chip is and how hard the fingers press. The pinch must be
+    firm enough to lift the chip out of its slot (measured: a peak of 4-7 N with the touch
+    expert) and below the break force (7.5-11 N); the slot's walls are frictionless (they hold
+    the chip upright, never grip it), the chip's surface has friction 1.
 
     **Randomizations:** the rack's position (+-``position_noise`` m in x and y), the chip's
     thickness, width and height, its curvature and the break force. Drawn when the scene is
@@ -97,8 +105,9 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
         hand_stiffness, hand_damping: the finger drives' stiffness (N m / rad) and damping.
         force_alpha: the force filter's weight of the newest step (1: unfiltered).
         tactile_noise: read-out noise of the arrays (fraction of saturation).
-        second_object: ``"cracker"`` builds a flat square cracker instead of the curved chip
-            (the OOD split's second fragile object).
+        second_object: ``"wafer"``: a second fragile object, a thicker, wider and flatter
+            wafer (:data:`WAFER`'s sizes replace ``thickness``, ``width`` and ``bow``; the OOD
+            split's).
 
     ``info`` carries ``success``, ``fail``, ``broken``, ``chip_force`` / ``peak_chip_force``
     (the filtered total contact force now / its episode peak, N), ``break_step`` (the control
@@ -115,7 +124,7 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
         self,
         *args,
         robot_uids: str = "panda_inspire_right",
-        break_force: tuple[float, float] = (6.0, 9.0),
+        break_force: tuple[float, float] = (7.5, 11.0),
         thickness: tuple[float, float] = (0.003, 0.005),
         width: tuple[float, float] = (0.032, 0.038),
         height: tuple[float, float] = (0.040, 0.046),
@@ -133,9 +142,11 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
             if not 0 < lo <= hi:
                 raise ValueError(f"PickPlaceChips: {name} must be a range 0 < low <= high, got "
                                  f"{(lo, hi)!r}")
-        if second_object not in (None, "cracker"):
-            raise ValueError(f"PickPlaceChips: second_object must be None or 'cracker', got "
+        if second_object not in (None, "wafer"):
+            raise ValueError(f"PickPlaceChips: second_object must be None or 'wafer', got "
                              f"{second_object!r}")
+        if second_object == "wafer":  # thicker, wider, flatter
+            thickness, width, bow = WAFER["thickness"], WAFER["width"], WAFER["bow"]
         if hand_stiffness <= 0 or hand_damping < 0 or position_noise < 0:
             raise ValueError(f"PickPlaceChips: need hand_stiffness > 0, hand_damping >= 0, "
                              f"position_noise >= 0; got {hand_stiffness!r}, {hand_damping!r}, "
@@ -195,8 +206,6 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
         """The chip's boxes in its frame (x: its thickness, y: its width, z: up from its bottom
         edge): three segments on an arc of sagitta ``chip_bow`` (a flat cracker: one box)."""
         t, w, h = self.chip_thickness, self.chip_width, self.chip_height
-        if self.second_object == "cracker":
-            return [(sapien.Pose(p=[0, 0, h / 2]), [t / 2, w / 2, h / 2])]
         seg = w / 3
         angle = 2.0 * math.atan2(2.0 * self.chip_bow, w)  # the outer segments' tilt
         out = [(sapien.Pose(p=[0, 0, h / 2]), [t / 2, seg / 2 + 1e-4, h / 2])]
@@ -246,14 +255,16 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
         self.chip.set_pose(sapien.Pose(p=[*self.rack_xy, 2e-4]))
         self._chip_px = self.chip._objs[0].find_component_by_type(
             sapien.physx.PhysxRigidDynamicComponent)
-        self._robot_links = {id(link._objs[0]) for link in self.agent.robot.links}
+        self._robot_bodies = [link._objs[0] for link in self.agent.robot.links]
+        self._robot_links = {id(b) for b in self._robot_bodies}
         self.force_filter.reset()
         self.broken, self.break_step, self.lifted, self._step = False, -1, False, 0
         self.reset_tactile(options)
 
     def on_control_step(self) -> None:
         self._step += 1
-        load = body_load(self.step_contacts(), self._chip_px, inv_dt=self.sim_freq)
+        load = body_load(self.step_contacts(), self._chip_px, inv_dt=self.sim_freq,
+                         only=self._robot_bodies)
         force = self.force_filter.update(load.total)
         if not self.broken and force > self.break_force:
             self.broken, self.break_step = True, self._step
@@ -285,12 +296,12 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
         return dict(tcp_pose=self.agent.tcp.pose.raw_pose)
 
 
-@register_env("PickPlaceChipsOOD-v1", max_episode_steps=150)
+@register_env("PickPlaceChipsOOD-v1", max_episode_steps=200)
 class PickPlaceChipsOODEnv(PickPlaceChipsEnv):
     """PickPlaceChips-v1's out-of-distribution split: the rack at other places (its jitter
-    doubled) and, in half the episodes... no: a second fragile object, a flat square cracker
-    (the paper: other locations, crispy noodles)."""
+    +-6 mm instead of +-4 mm) and a second fragile object, a wafer (:data:`WAFER`: thicker,
+    wider, flatter; the paper: other locations, crispy noodles)."""
 
-    def __init__(self, *args, position_noise=0.008, second_object="cracker", **kwargs) -> None:
+    def __init__(self, *args, position_noise=0.006, second_object="wafer", **kwargs) -> None:
         super().__init__(*args, position_noise=position_noise, second_object=second_object,
                          **kwargs)
