@@ -22,6 +22,7 @@ TASKS: dict[str, tuple[str, str]] = {
     "PlugIn": ("ttp_rl.envs.tasks.plug_in", "TactilePlugIn-v1"),
     "PlugInAxial": ("ttp_rl.envs.tasks.plug_in_axial", "TactilePlugInAxial-v1"),
     "SoftHard": ("ttp_rl.envs.tasks.soft_hard", "SoftHard-v1"),
+    "VaseWiping": ("ttp_rl.envs.tasks.vase_wiping", "VaseWiping-v1"),
 }
 
 #: env id -> module that registers it.
@@ -32,6 +33,8 @@ TASK_MODULES: dict[str, str] = {
     "TactilePlugInAxialOOD-v1": "ttp_rl.envs.tasks.plug_in_axial",
     "SoftHard-v1": "ttp_rl.envs.tasks.soft_hard",
     "SoftHardOOD-v1": "ttp_rl.envs.tasks.soft_hard",
+    "VaseWiping-v1": "ttp_rl.envs.tasks.vase_wiping",
+    "VaseWipingOOD-v1": "ttp_rl.envs.tasks.vase_wiping",
 }
 
 

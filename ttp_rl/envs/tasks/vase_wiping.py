@@ -60,7 +60,8 @@ NOMINAL = {"x": 0.03, "y": 0.0, "radius": 0.065, "length": 0.22,
 #: the sponge's half-size (m): (thickness along the palm normal, across the palm, along it)
 SPONGE_HALF = (0.02, 0.02, 0.016)
 SPONGE_MASS = 0.05  # kg
-MARK_RADIUS = 0.012  # a sponge contact within this distance (m) wipes a mark
+SPONGE_FRICTION = 0.4  # a wet sponge on glazed ceramic
+MARK_RADIUS = 1e-6  # the wiped points are the covered marks themselves (m)
 _HIDDEN = sapien.Pose(p=[0.0, 0.0, -5.0])  # where a removed mark's visual goes
 _VASE_COLOR, _MARK_COLOR = (0.35, 0.55, 0.75, 1.0), (0.25, 0.18, 0.1, 1.0)
 
@@ -73,7 +74,7 @@ def _check_range(name: str, value, lo_ok: float = 0.0) -> tuple[float, float]:
     return lo, hi
 
 
-@register_env("VaseWiping-v1", max_episode_steps=200)
+@register_env("VaseWiping-v1", max_episode_steps=160)
 class VaseWipingEnv(TactileTask, BaseEnv):
     """
     **Task Description:**
@@ -107,6 +108,8 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         force_band: ``(low, high)`` total normal force (N) that removes a touched mark.
         dwell_steps: consecutive in-band control steps a mark needs.
         break_force: the filtered force (N) that knocks the vase over.
+        conform: how far (m) a mark may lie from the sponge's face plane, inside its footprint,
+            and be wiped (the sponge's give; the rigid stand-in has none).
         camera_size: the base camera's width and height (px).
         tactile_noise: read-out noise of the arrays (fraction of saturation).
 
@@ -130,10 +133,11 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         position_noise: float = 0.01,
         lateral_noise: float = 0.01,
         shapes: tuple[str, ...] = ("cylinder",),
-        taper: float = 0.7,
+        taper: float = 0.85,
         force_band: tuple[float, float] = (4.0, 10.0),
         dwell_steps: int = 3,
         break_force: float = 30.0,
+        conform: float = 0.003,
         camera_size: int = 128,
         tactile_noise: float = 0.0,
         **kwargs,
@@ -162,6 +166,9 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         self.force_band, self.dwell_steps = (low, high), int(dwell_steps)
         self.break_force, self.camera_size = float(break_force), int(camera_size)
         self.tactile_noise = float(tactile_noise)
+        if not 0 < conform < 0.02:
+            raise ValueError(f"VaseWiping: conform must be in (0, 0.02) m, got {conform!r}")
+        self.conform = float(conform)
         kwargs.setdefault("reconfiguration_freq", 1)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
@@ -207,7 +214,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         self._palm_normal = np.asarray(palm.normal)
         sponge = build_box_tool(
             self.scene, [((SPONGE_HALF[0], 0.0, 0.0), SPONGE_HALF)], mass=SPONGE_MASS,
-            name="sponge", color=(0.95, 0.85, 0.3, 1.0))
+            name="sponge", color=(0.95, 0.85, 0.3, 1.0), friction=SPONGE_FRICTION)
         links = self.agent.robot.links_map
         seat = _seat_pose(palm.origin, palm.normal, palm.u_axis)
         self.sponge = HeldTool(self.scene, sponge, links[palm.link_name],
@@ -274,7 +281,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         for (p, n), actor in zip(self.mark_points, self.mark_actors, strict=True):
             actor.set_pose(_mark_pose(p, n))
         self.filter = ForceFilter(alpha=0.5)
-        self.press_force, self.broken, self._step = 0.0, False, 0
+        self.press_force, self.broken, self._step, self.violations = 0.0, False, 0, 0
         self._vase_body = self.vase._objs[0].find_component_by_type(
             sapien.physx.PhysxRigidBodyComponent)
         self.reset_tactile(options)
@@ -285,11 +292,30 @@ class VaseWipingEnv(TactileTask, BaseEnv):
                          only=(self.sponge.tool_body,))
         force = self.filter.update(load.total)
         self.press_force = force
-        for i in self.marks.update(_fill(load.points), force=force, step=self._step).tolist():
+        wiped = self._under_sponge() if len(load) else np.zeros((0, 3))
+        for i in self.marks.update(wiped, force=force, step=self._step).tolist():
             self.mark_actors[i].set_pose(_HIDDEN)
-        if force > self.break_force:
+        if force > self.force_band[1]:
+            self.violations += 1
+            self.marks.events.append({"step": self._step, "kind": "band_violation",
+                                      "index": -1, "force": force})
+        if force > self.break_force and not self.broken:
             self.broken = True
+            self.marks.events.append({"step": self._step, "kind": "break", "index": -1,
+                                      "force": force})
         self._step += 1
+
+    def _under_sponge(self) -> np.ndarray:
+        """``[K, 3]`` the marks the sponge's face covers: inside its footprint and within
+        ``conform`` of its face (a real sponge conforms to the surface over a few millimetres;
+        the rigid stand-in touches the vase along a line, at a few points)."""
+        pose = self.sponge.tool_body.entity_pose
+        rot = pose.to_transformation_matrix()[:3, :3]
+        local = (self.marks.points - np.asarray(pose.p)) @ rot  # [M, 3] in the sponge frame
+        hx, hy, hz = SPONGE_HALF
+        depth = local[:, 0] - 2.0 * hx  # > 0: beyond the face
+        inside = (np.abs(local[:, 1]) <= hy) & (np.abs(local[:, 2]) <= hz)
+        return self.marks.points[inside & (np.abs(depth) <= self.conform)]
 
     # -- evaluation ----------------------------------------------------------------------------
     def evaluate(self):
@@ -299,7 +325,8 @@ class VaseWipingEnv(TactileTask, BaseEnv):
             fail=(self.broken, torch.bool), broken=(self.broken, torch.bool),
             share_removed=(self.marks.share_removed, torch.float32),
             removed_count=(int(self.marks.removed.sum()), torch.int64),
-            violations=(self.marks.violations, torch.int64),
+            violations=(self.violations, torch.int64),
+            mark_violations=(self.marks.violations, torch.int64),
             press_force=(self.press_force, torch.float32),
             peak_force=(self.filter.peak, torch.float32),
             surface_dz=(self.surface_z(*self.vase_xy) - nominal_top, torch.float32),
@@ -357,24 +384,10 @@ def _add_convex(builder, verts: np.ndarray, mat) -> None:
     builder.add_visual_from_file(str(path), material=mat)
 
 
-def _fill(points: np.ndarray, spacing: float = 4e-3) -> np.ndarray:
-    """``[N', 3]`` the contact points plus points every ``spacing`` m on the segments between
-    them: PhysX reports a patch by its corners, a sponge wipes the patch between."""
-    pts = np.asarray(points, np.float64).reshape(-1, 3)
-    out = [pts]
-    for i in range(len(pts)):
-        for j in range(i + 1, len(pts)):
-            k = int(np.linalg.norm(pts[j] - pts[i]) / spacing)
-            if k > 0:
-                s = np.linspace(0.0, 1.0, k + 2)[1:-1, None]
-                out.append(pts[i] + s * (pts[j] - pts[i]))
-    return np.concatenate(out)
-
-
-@register_env("VaseWipingOOD-v1", max_episode_steps=200)
+@register_env("VaseWipingOOD-v1", max_episode_steps=160)
 class VaseWipingOODEnv(VaseWipingEnv):
     """VaseWiping-v1's out-of-distribution split: unseen surfaces, a tapered vase (a cone whose
-    top radius is 0.7 of its bottom's) and a flat whiteboard, with the same radius range and
+    small end's radius is 0.85 of its large end's) and a flat whiteboard, with the same radius range and
     position noise (the paper: unseen vases and a whiteboard)."""
 
     def __init__(self, *args, shapes=("cone", "board"), **kwargs) -> None:
