@@ -74,51 +74,59 @@ def _check_range(name: str, value, lo_ok: float = 0.0) -> tuple[float, float]:
     return lo, hi
 
 
-@register_env("VaseWiping-v1", max_episode_steps=160)
+@register_env("VaseWiping-v1", max_episode_steps=120)
 class VaseWipingEnv(TactileTask, BaseEnv):
     """
     **Task Description:**
     A panda arm with an Inspire hand holds a sponge against its palm (a spring joint stands in for
-    the grasp: :mod:`ttp_rl.envs.held_tool`). A vase (a fixed upright cylinder) stands on the table
-    with ``len(mark_z) * len(mark_angle)`` dark marks on the side facing the robot. The hand turns
-    its palm toward the vase and wipes the marks off: a mark comes off when the sponge's contact
-    touches it (within 12 mm) with a total normal force on the vase inside ``force_band`` for
-    ``dwell_steps`` consecutive control steps. Harder presses are force-band violations; one above
-    ``break_force`` knocks the vase over (fails the episode, like a knocked real vase).
+    the grasp: :mod:`ttp_rl.envs.held_tool`; the palm array carries the sponge's press). A vase
+    (a fixed cylinder) lies on its side on the table, its axis along y, with five dark marks in a
+    row along its top. The hand wipes them off, palm down: a mark comes off when the sponge's face
+    covers it (inside the face's footprint, within ``conform`` of its plane) while the sponge's
+    total normal force on the vase lies inside ``force_band``, for ``dwell_steps`` consecutive
+    control steps (:class:`~ttp_rl.envs.surface_marks.SurfaceMarks`). Every control step with the
+    force above the band is a violation; above ``break_force`` the vase is knocked over and the
+    episode fails. (The vase lies down because the panda + Inspire reached the palm-sideways
+    poses an upright vase needs only at its joint limits, measured.)
 
-    The vase's radius and its position along the approach vary per episode by centimetres, while
-    the band spans a few millimetres of press depth (the arm's stiffness, measured: ~2.5 N/mm):
-    the nominal geometry and a 64 px camera do not put the sponge in the band; the palm's cell
-    array, which carries the press through the sponge, does.
+    The vase's radius varies per episode, so its top's height varies by +-3 cm, while the band
+    spans about 3 mm of press depth (the arm's PD stiffness, measured: ~1.8 N per mm the tcp's
+    target lies below the contact): the nominal geometry and a 64 px camera (~1.5 cm a pixel at
+    the vase) do not put the sponge in the band; the palm array (~270 counts per newton) does.
 
     **Randomizations:** the vase's radius (``radius``), its axis' x offset (``position_noise``) and
-    y offset (``lateral_noise``), drawn when the scene is built (``reconfiguration_freq=1``).
+    y offset (``lateral_noise``), drawn when the scene is built (``reconfiguration_freq=1``): an
+    episode depends on its seed alone.
 
-    **Success:** every mark removed.
+    **Success:** every mark removed and the vase not knocked over.
     **Failure:** the filtered press force exceeded ``break_force`` (the vase knocked over).
 
     Keyword Args:
-        radius: range of the vase's radius (m).
-        position_noise: half-range of the vase axis' x jitter (m; x is the approach direction).
-        lateral_noise: half-range of its y jitter (m).
+        radius: range of the vase's radius (m); the top lies ``2 * radius`` high.
+        position_noise: half-range of the vase axis' x jitter (m, across the axis).
+        lateral_noise: half-range of its y jitter (m, along the axis).
         shapes: the surfaces drawn from (uniformly): ``"cylinder"``; the OOD split's unseen
-            ``"cone"`` (a tapered vase, its radius shrinking by ``taper`` over its height) and
-            ``"board"`` (a flat whiteboard facing the robot at the vase's front).
-        taper: the cone's top radius over its bottom radius.
-        force_band: ``(low, high)`` total normal force (N) that removes a touched mark.
+            ``"cone"`` (a tapered vase lying on its side, its top sloping along the axis) and
+            ``"board"`` (a flat whiteboard on a block, its top ``2 * radius`` high).
+        taper: the cone's small-end radius over its large-end radius.
+        force_band: ``(low, high)`` total normal force (N) that removes a covered mark.
         dwell_steps: consecutive in-band control steps a mark needs.
         break_force: the filtered force (N) that knocks the vase over.
         conform: how far (m) a mark may lie from the sponge's face plane, inside its footprint,
             and be wiped (the sponge's give; the rigid stand-in has none).
-        camera_size: the base camera's width and height (px).
+        camera_eye, camera_target: the base camera's position and the point it looks at (world,
+            m); its size is ManiSkill's ``sensor_configs`` (the recipes: 64 px).
         tactile_noise: read-out noise of the arrays (fraction of saturation).
 
     ``info`` carries ``success``, ``fail``, ``share_removed``, ``removed_count``, ``violations``
-    (steps with a touched mark above the band), ``press_force`` / ``peak_force`` (the sponge's
-    total normal force on the vase, filtered, now / the episode's peak, N), ``broken``, and the
-    privileged ``surface_dz`` (the drawn surface's offset from the nominal, m; a policy and the
-    expert must not read it). Each event (``mark removed``, ``violation``) is in
-    ``self.marks.events`` with its step and force.
+    (control steps with the press above the band), ``mark_violations`` (those over a mark still
+    on), ``press_force`` / ``peak_force`` (the sponge's total normal force on the vase, filtered,
+    now / the episode's peak, N), ``broken``, and the privileged ``surface_dz`` (the top's height
+    over the nominal one, m; a policy and the expert must not read it); this step's events:
+    ``removed_now`` (marks removed), ``band_violation`` (the press above the band). Every event
+    (``removed``,
+    ``violation`` (over a mark), ``band_violation``, ``break``) is in ``self.marks.events`` with
+    its control step and force.
     """
 
     SUPPORTED_ROBOTS = ["panda_inspire_right"]
@@ -138,7 +146,8 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         dwell_steps: int = 3,
         break_force: float = 30.0,
         conform: float = 0.003,
-        camera_size: int = 128,
+        camera_eye: tuple[float, float, float] = (-0.25, 0.35, 0.45),
+        camera_target: tuple[float, float, float] = (0.05, 0.0, 0.15),
         tactile_noise: float = 0.0,
         **kwargs,
     ) -> None:
@@ -158,13 +167,17 @@ class VaseWipingEnv(TactileTask, BaseEnv):
                         ("tactile_noise", tactile_noise)):
             if not v >= 0:
                 raise ValueError(f"VaseWiping: {name} must be >= 0, got {v!r}")
-        if int(dwell_steps) < 1 or int(camera_size) < 8:
-            raise ValueError(f"VaseWiping: need dwell_steps >= 1 and camera_size >= 8, got "
-                             f"{dwell_steps!r}, {camera_size!r}")
+        if int(dwell_steps) < 1:
+            raise ValueError(f"VaseWiping: dwell_steps must be >= 1, got {dwell_steps!r}")
+        for name, v in (("camera_eye", camera_eye), ("camera_target", camera_target)):
+            if len(v) != 3 or not all(math.isfinite(float(c)) for c in v):
+                raise ValueError(f"VaseWiping: {name} must be 3 finite coordinates, got {v!r}")
+        self.camera_eye, self.camera_target = list(map(float, camera_eye)), list(
+            map(float, camera_target))
         self.shapes, self.taper = shapes, float(taper)
         self.position_noise, self.lateral_noise = float(position_noise), float(lateral_noise)
         self.force_band, self.dwell_steps = (low, high), int(dwell_steps)
-        self.break_force, self.camera_size = float(break_force), int(camera_size)
+        self.break_force = float(break_force)
         self.tactile_noise = float(tactile_noise)
         if not 0 < conform < 0.02:
             raise ValueError(f"VaseWiping: conform must be in (0, 0.02) m, got {conform!r}")
@@ -174,9 +187,9 @@ class VaseWipingEnv(TactileTask, BaseEnv):
 
     @property
     def _default_sensor_configs(self):
-        pose = sapien_utils.look_at(eye=[-0.25, 0.35, 0.45], target=[0.05, 0.0, 0.15])
-        return [CameraConfig("base_camera", pose=pose, width=self.camera_size,
-                             height=self.camera_size, fov=np.pi / 2, near=0.01, far=100)]
+        pose = sapien_utils.look_at(eye=self.camera_eye, target=self.camera_target)
+        return [CameraConfig("base_camera", pose=pose, width=128, height=128, fov=np.pi / 2,
+                             near=0.01, far=100)]
 
     @property
     def _default_human_render_camera_configs(self):
@@ -282,6 +295,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
             actor.set_pose(_mark_pose(p, n))
         self.filter = ForceFilter(alpha=0.5)
         self.press_force, self.broken, self._step, self.violations = 0.0, False, 0, 0
+        self.removed_now, self.violating = 0, False
         self._vase_body = self.vase._objs[0].find_component_by_type(
             sapien.physx.PhysxRigidBodyComponent)
         self.reset_tactile(options)
@@ -293,9 +307,11 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         force = self.filter.update(load.total)
         self.press_force = force
         wiped = self._under_sponge() if len(load) else np.zeros((0, 3))
-        for i in self.marks.update(wiped, force=force, step=self._step).tolist():
+        done = self.marks.update(wiped, force=force, step=self._step).tolist()
+        for i in done:
             self.mark_actors[i].set_pose(_HIDDEN)
-        if force > self.force_band[1]:
+        self.removed_now, self.violating = len(done), force > self.force_band[1]
+        if self.violating:
             self.violations += 1
             self.marks.events.append({"step": self._step, "kind": "band_violation",
                                       "index": -1, "force": force})
@@ -327,6 +343,8 @@ class VaseWipingEnv(TactileTask, BaseEnv):
             removed_count=(int(self.marks.removed.sum()), torch.int64),
             violations=(self.violations, torch.int64),
             mark_violations=(self.marks.violations, torch.int64),
+            removed_now=(self.removed_now, torch.int64),
+            band_violation=(self.violating, torch.bool),
             press_force=(self.press_force, torch.float32),
             peak_force=(self.filter.peak, torch.float32),
             surface_dz=(self.surface_z(*self.vase_xy) - nominal_top, torch.float32),
@@ -384,7 +402,7 @@ def _add_convex(builder, verts: np.ndarray, mat) -> None:
     builder.add_visual_from_file(str(path), material=mat)
 
 
-@register_env("VaseWipingOOD-v1", max_episode_steps=160)
+@register_env("VaseWipingOOD-v1", max_episode_steps=120)
 class VaseWipingOODEnv(VaseWipingEnv):
     """VaseWiping-v1's out-of-distribution split: unseen surfaces, a tapered vase (a cone whose
     small end's radius is 0.85 of its large end's) and a flat whiteboard, with the same radius range and
