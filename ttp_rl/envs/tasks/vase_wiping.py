@@ -224,7 +224,6 @@ class VaseWipingEnv(TactileTask, BaseEnv):
             self.mark_actors.append(builder.build_kinematic(name=f"mark_{i}"))
         pads = inspire_cell_arrays("right")
         palm = pads[-1]
-        self._palm_normal = np.asarray(palm.normal)
         sponge = build_box_tool(
             self.scene, [((SPONGE_HALF[0], 0.0, 0.0), SPONGE_HALF)], mass=SPONGE_MASS,
             name="sponge", color=(0.95, 0.85, 0.3, 1.0), friction=SPONGE_FRICTION)
@@ -248,7 +247,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
             builder.add_cylinder_collision(pose, radius=r, half_length=length / 2)
             builder.add_cylinder_visual(pose, radius=r, half_length=length / 2, material=mat)
         elif self.shape == "cone":
-            _add_convex(builder, _frustum(r, r * self.taper, length), mat)
+            _add_convex(builder, _frustum(1.0, self.taper, length), mat, scale=(r, 1.0, r))
         else:
             half = [0.08, length / 2, r]
             builder.add_box_collision(half_size=half)
@@ -269,8 +268,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
 
     def _mark_points(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The marks' (position, outward normal) ``[3]`` each, world frame."""
-        out = []
-        r0 = NOMINAL["radius"]
+        out, r0 = [], NOMINAL["radius"]
         for a in NOMINAL["mark_angle"]:
             for y0 in NOMINAL["mark_y"]:
                 x = self.vase_xy[0] + r0 * math.sin(a)  # same spacing on every shape
@@ -382,8 +380,9 @@ def _frustum(r0: float, r1: float, length: float, n: int = 48) -> np.ndarray:
     return np.concatenate([ring * r0 - half, ring * r1 + half])
 
 
-def _add_convex(builder, verts: np.ndarray, mat) -> None:
-    """A convex collision and visual from vertices (written once per shape under the cache)."""
+def _add_convex(builder, verts: np.ndarray, mat, *, scale) -> None:
+    """A convex collision and visual from vertices, scaled by ``scale`` ``[3]`` (the mesh is
+    written once per shape under the cache)."""
     import hashlib
 
     import trimesh
@@ -398,15 +397,16 @@ def _add_convex(builder, verts: np.ndarray, mat) -> None:
         tmp = path.with_suffix(f".{id(mesh)}.tmp")
         mesh.export(tmp, file_type="obj")
         tmp.replace(path)
-    builder.add_convex_collision_from_file(str(path))
-    builder.add_visual_from_file(str(path), material=mat)
+    builder.add_convex_collision_from_file(str(path), scale=scale)
+    builder.add_visual_from_file(str(path), scale=scale, material=mat)
 
 
 @register_env("VaseWipingOOD-v1", max_episode_steps=120)
 class VaseWipingOODEnv(VaseWipingEnv):
-    """VaseWiping-v1's out-of-distribution split: unseen surfaces, a tapered vase (a cone whose
-    small end's radius is 0.85 of its large end's) and a flat whiteboard, with the same radius range and
-    position noise (the paper: unseen vases and a whiteboard)."""
+    """VaseWiping-v1's out-of-distribution split: unseen surfaces, a tapered vase (a cone lying
+    on its side, its small end's radius 0.85 of its large end's: the top slopes along the wipe)
+    and a flat whiteboard, with the same radius range and position noise (the paper: unseen vases
+    and a whiteboard)."""
 
     def __init__(self, *args, shapes=("cone", "board"), **kwargs) -> None:
         super().__init__(*args, shapes=shapes, **kwargs)
