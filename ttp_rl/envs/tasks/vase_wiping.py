@@ -231,7 +231,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         seat = _seat_pose(palm.origin, palm.normal, palm.u_axis)
         self.sponge = HeldTool(self.scene, sponge, links[palm.link_name],
                                links["right_hand_wrist_link"], pose_in_link=seat, axis=palm.normal,
-                               travel=0.004, stiffness=300.0, preload=0.5)
+                               travel=0.004, stiffness=400.0, preload=1.0)
         self.marks = SurfaceMarks(np.stack([p for p, _ in self.mark_points]), radius=MARK_RADIUS,
                                   force_band=self.force_band, dwell_steps=self.dwell_steps)
         self.load_tactile()
