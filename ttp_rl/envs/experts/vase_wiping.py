@@ -17,9 +17,11 @@ never its simulated pose or the episode's draw. Per episode:
    the descent ended);
 4. lift.
 
-With the touch zeroed (``expert_blind``) step 2 feels nothing: the expert reaches the bottom of
-its search and wipes there, its regulation (reading zero) pushing on down to ``max_extra``
-below it: far too deep on all but the smallest vases (violations, the vase knocked over).
+With the touch zeroed (``expert_blind``) step 2 feels nothing: the expert descends to the bottom
+of its search and wipes there, its regulation (reading zero) pushing on down to ``max_extra``
+below it: too deep for every vase but one within ~2 mm of the smallest (measured on seed 0's 50
+episodes per split: the vase knocked over in all of them). Stopped at the nominal vase's
+contact height instead (``search_depth=-0.03, max_extra=0.003``), touch-blind, it wiped 4 of 50.
 
 It is a TensorDict module for ``ManiSkillTactileEnv`` wrapped by ``UnifiedActionTransform``
 (``pd_ee_pose``, the eef rotation relative to the palm-down reference) and writes the unified
