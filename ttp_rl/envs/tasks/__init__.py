@@ -23,6 +23,7 @@ TASKS: dict[str, tuple[str, str]] = {
     "PlugInAxial": ("ttp_rl.envs.tasks.plug_in_axial", "TactilePlugInAxial-v1"),
     "SoftHard": ("ttp_rl.envs.tasks.soft_hard", "SoftHard-v1"),
     "PickPlaceChips": ("ttp_rl.envs.tasks.pick_place_chips", "PickPlaceChips-v1"),
+    "VaseWiping": ("ttp_rl.envs.tasks.vase_wiping", "VaseWiping-v1"),
 }
 
 #: env id -> module that registers it.
@@ -35,6 +36,8 @@ TASK_MODULES: dict[str, str] = {
     "SoftHardOOD-v1": "ttp_rl.envs.tasks.soft_hard",
     "PickPlaceChips-v1": "ttp_rl.envs.tasks.pick_place_chips",
     "PickPlaceChipsOOD-v1": "ttp_rl.envs.tasks.pick_place_chips",
+    "VaseWiping-v1": "ttp_rl.envs.tasks.vase_wiping",
+    "VaseWipingOOD-v1": "ttp_rl.envs.tasks.vase_wiping",
 }
 
 
