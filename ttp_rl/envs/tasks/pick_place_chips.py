@@ -12,27 +12,21 @@ registers the env ids.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 from ttp_rl.envs.vulkan import import_sapien
 
 sapien = import_sapien()
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from mani_skill.envs.sapien_env import BaseEnv  # noqa: E402
-from mani_skill.sensors.camera import CameraConfig  # noqa: E402
-from mani_skill.utils import sapien_utils  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
-from mani_skill.utils.scene_builder.table import TableSceneBuilder  # noqa: E402
 
-import ttp_rl.envs.robots.panda_inspire  # noqa: E402,F401  (registers the agent)
 from ttp_rl.envs.contact_events import ForceFilter, body_load  # noqa: E402
 from ttp_rl.envs.robots.inspire_arrays import inspire_cell_arrays  # noqa: E402
 from ttp_rl.envs.robots.panda_inspire import HAND_DRIVEN_JOINTS  # noqa: E402
 from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
-from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
+from ttp_rl.envs.tasks.inspire_table import InspireTableTask  # noqa: E402
 
 __all__ = ["PickPlaceChipsEnv", "PickPlaceChipsOODEnv", "PICK_PLACE_CHIPS", "RACK_XY",
            "PLATE_XY", "PLATE_RADIUS", "WAFER"]
@@ -66,7 +60,7 @@ _BROKEN_COLOR = (0.45, 0.33, 0.15, 1.0)
 
 
 @register_env("PickPlaceChips-v1", max_episode_steps=200)
-class PickPlaceChipsEnv(TactileTask, BaseEnv):
+class PickPlaceChipsEnv(InspireTableTask, BaseEnv):
     """
     **Task Description:**
     A panda arm with an Inspire hand (palm down) faces a chip standing upright in a slotted rack
@@ -119,6 +113,7 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
     SUPPORTED_ROBOTS = ["panda_inspire_right"]
     SUPPORTED_REWARD_MODES = ["none", "sparse"]
     task_spec = PICK_PLACE_CHIPS
+    render_eye, render_target = (0.5, 0.5, 0.45), (0.0, -0.05, 0.05)
 
     def __init__(
         self,
@@ -160,29 +155,9 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
         kwargs.setdefault("reconfiguration_freq", 1)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
-    @property
-    def _default_sensor_configs(self):
-        pose = sapien_utils.look_at(eye=[0.3, 0, 0.6], target=[-0.1, 0, 0.1])
-        return [CameraConfig("base_camera", pose=pose, width=128, height=128, fov=np.pi / 2,
-                             near=0.01, far=100)]
-
-    @property
-    def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at([0.5, 0.5, 0.45], [0.0, -0.05, 0.05])
-        return CameraConfig("render_camera", pose=pose, width=512, height=512, fov=1, near=0.01,
-                            far=100)
-
-    def sensor_specs(self) -> tuple[SensorSpec, ...]:
-        (arrays,) = self.task_spec.sensors
-        return (dataclasses.replace(arrays, noise_std=self.tactile_noise),)
-
     # -- scene ---------------------------------------------------------------------------------
-    def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=[-0.615, 0, 0]))
-
     def _load_scene(self, options: dict):
-        self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
-        self.table_scene.build()
+        self.build_table()
         rng = self._batched_episode_rng[0]
         self.chip_thickness = float(rng.uniform(*self.thickness))
         self.chip_width = float(rng.uniform(*self.width))
@@ -245,9 +220,7 @@ class PickPlaceChipsEnv(TactileTask, BaseEnv):
 
     # -- episode -------------------------------------------------------------------------------
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        self.table_scene.initialize(env_idx)
-        self.agent.reset(self.agent.keyframes["rest"].qpos)
-        self.agent.robot.set_pose(sapien.Pose(p=[-0.615, 0, 0]))
+        self.reset_robot(env_idx)
         for joint in self.agent.robot.active_joints:
             if joint.name in HAND_DRIVEN_JOINTS[2:]:  # compliant fingers; the thumb stays stiff
                 joint.set_drive_properties(stiffness=self.hand_stiffness,

@@ -16,18 +16,13 @@ from ttp_rl.envs.vulkan import import_sapien
 
 sapien = import_sapien()
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from mani_skill.envs.sapien_env import BaseEnv  # noqa: E402
-from mani_skill.sensors.camera import CameraConfig  # noqa: E402
-from mani_skill.utils import sapien_utils  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
-from mani_skill.utils.scene_builder.table import TableSceneBuilder  # noqa: E402
 
-import ttp_rl.envs.robots.panda_inspire  # noqa: E402,F401  (registers the agent)
 from ttp_rl.envs.robots.inspire_arrays import inspire_cell_arrays  # noqa: E402
 from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
-from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
+from ttp_rl.envs.tasks.inspire_table import InspireTableTask  # noqa: E402
 
 __all__ = ["SoftHardEnv", "SoftHardOODEnv", "SOFT_HARD", "BIN_OFFSETS", "BIN_HALF"]
 
@@ -62,7 +57,7 @@ _COLOR = (0.85, 0.62, 0.35, 1.0)  # one colour for soft and hard
 
 
 @register_env("SoftHard-v1", max_episode_steps=150)
-class SoftHardEnv(TactileTask, BaseEnv):
+class SoftHardEnv(InspireTableTask, BaseEnv):
     """
     **Task Description:**
     A panda arm with an Inspire hand (palm down) faces an object on the table. The object is a
@@ -135,31 +130,9 @@ class SoftHardEnv(TactileTask, BaseEnv):
         kwargs.setdefault("reconfiguration_freq", 1)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
-    @property
-    def _default_sensor_configs(self):
-        pose = sapien_utils.look_at(eye=[0.3, 0, 0.6], target=[-0.1, 0, 0.1])
-        return [CameraConfig("base_camera", pose=pose, width=128, height=128, fov=np.pi / 2,
-                             near=0.01, far=100)]
-
-    @property
-    def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at([0.6, 0.7, 0.6], [0.0, 0.0, 0.35])
-        return CameraConfig("render_camera", pose=pose, width=512, height=512, fov=1, near=0.01,
-                            far=100)
-
-    def sensor_specs(self) -> tuple[SensorSpec, ...]:
-        import dataclasses
-
-        (arrays,) = self.task_spec.sensors
-        return (dataclasses.replace(arrays, noise_std=self.tactile_noise),)
-
     # -- scene ---------------------------------------------------------------------------------
-    def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=[-0.615, 0, 0]))
-
     def _load_scene(self, options: dict):
-        self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
-        self.table_scene.build()
+        self.build_table()
         rng = self._batched_episode_rng[0]
         self.obj_half = float(rng.uniform(*self.half_size))
         self.obj_height = float(rng.uniform(*self.height))
@@ -210,9 +183,7 @@ class SoftHardEnv(TactileTask, BaseEnv):
 
     # -- episode -------------------------------------------------------------------------------
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        self.table_scene.initialize(env_idx)
-        self.agent.reset(self.agent.keyframes["rest"].qpos)
-        self.agent.robot.set_pose(sapien.Pose(p=[-0.615, 0, 0]))
+        self.reset_robot(env_idx)
         rng = self._batched_episode_rng[0]
         dx, dy = rng.uniform(-self.position_noise, self.position_noise, size=2)
         self.start_xy = (NOMINAL_XY[0] + float(dx), NOMINAL_XY[1] + float(dy))

@@ -12,7 +12,6 @@ registers the env ids.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 from ttp_rl.envs.vulkan import import_sapien
@@ -22,18 +21,14 @@ sapien = import_sapien()
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from mani_skill.envs.sapien_env import BaseEnv  # noqa: E402
-from mani_skill.sensors.camera import CameraConfig  # noqa: E402
-from mani_skill.utils import sapien_utils  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
-from mani_skill.utils.scene_builder.table import TableSceneBuilder  # noqa: E402
 
-import ttp_rl.envs.robots.panda_inspire  # noqa: E402,F401  (registers the agent)
 from ttp_rl.envs.contact_events import ForceFilter, body_load  # noqa: E402
 from ttp_rl.envs.held_tool import HeldTool, build_box_tool  # noqa: E402
 from ttp_rl.envs.robots.inspire_arrays import inspire_cell_arrays  # noqa: E402
 from ttp_rl.envs.surface_marks import SurfaceMarks  # noqa: E402
 from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
-from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
+from ttp_rl.envs.tasks.inspire_table import InspireTableTask  # noqa: E402
 
 __all__ = ["VaseWipingEnv", "VaseWipingOODEnv", "VASE_WIPING", "NOMINAL", "SPONGE_HALF"]
 
@@ -75,7 +70,7 @@ def _check_range(name: str, value, lo_ok: float = 0.0) -> tuple[float, float]:
 
 
 @register_env("VaseWiping-v1", max_episode_steps=120)
-class VaseWipingEnv(TactileTask, BaseEnv):
+class VaseWipingEnv(InspireTableTask, BaseEnv):
     """
     **Task Description:**
     A panda arm with an Inspire hand holds a sponge against its palm (a spring joint stands in for
@@ -132,6 +127,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
     SUPPORTED_ROBOTS = ["panda_inspire_right"]
     SUPPORTED_REWARD_MODES = ["none", "sparse"]
     task_spec = VASE_WIPING
+    render_eye, render_target = (-0.3, 0.6, 0.5), (0.05, 0.0, 0.15)
 
     def __init__(
         self,
@@ -185,29 +181,9 @@ class VaseWipingEnv(TactileTask, BaseEnv):
         kwargs.setdefault("reconfiguration_freq", 1)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
-    @property
-    def _default_sensor_configs(self):
-        pose = sapien_utils.look_at(eye=self.camera_eye, target=self.camera_target)
-        return [CameraConfig("base_camera", pose=pose, width=128, height=128, fov=np.pi / 2,
-                             near=0.01, far=100)]
-
-    @property
-    def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at([-0.3, 0.6, 0.5], [0.05, 0.0, 0.15])
-        return CameraConfig("render_camera", pose=pose, width=512, height=512, fov=1, near=0.01,
-                            far=100)
-
-    def sensor_specs(self) -> tuple[SensorSpec, ...]:
-        (arrays,) = self.task_spec.sensors
-        return (dataclasses.replace(arrays, noise_std=self.tactile_noise),)
-
     # -- scene ---------------------------------------------------------------------------------
-    def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=[-0.615, 0, 0]))
-
     def _load_scene(self, options: dict):
-        self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
-        self.table_scene.build()
+        self.build_table()
         rng = self._batched_episode_rng[0]
         self.shape = str(self.shapes[int(rng.randint(len(self.shapes)))])
         self.vase_radius = float(rng.uniform(*self.radius))
@@ -284,9 +260,7 @@ class VaseWipingEnv(TactileTask, BaseEnv):
 
     # -- episode -------------------------------------------------------------------------------
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        self.table_scene.initialize(env_idx)
-        self.agent.reset(self.agent.keyframes["rest"].qpos)
-        self.agent.robot.set_pose(sapien.Pose(p=[-0.615, 0, 0]))
+        self.reset_robot(env_idx)
         self.sponge.seat()
         self.marks.reset()
         for (p, n), actor in zip(self.mark_points, self.mark_actors, strict=True):
