@@ -22,6 +22,7 @@ TASKS: dict[str, tuple[str, str]] = {
     "PlugIn": ("ttp_rl.envs.tasks.plug_in", "TactilePlugIn-v1"),
     "PlugInAxial": ("ttp_rl.envs.tasks.plug_in_axial", "TactilePlugInAxial-v1"),
     "SoftHard": ("ttp_rl.envs.tasks.soft_hard", "SoftHard-v1"),
+    "PeelingGripper": ("ttp_rl.envs.tasks.peeling_gripper", "PeelingGripper-v1"),
 }
 
 #: env id -> module that registers it.
@@ -32,6 +33,8 @@ TASK_MODULES: dict[str, str] = {
     "TactilePlugInAxialOOD-v1": "ttp_rl.envs.tasks.plug_in_axial",
     "SoftHard-v1": "ttp_rl.envs.tasks.soft_hard",
     "SoftHardOOD-v1": "ttp_rl.envs.tasks.soft_hard",
+    "PeelingGripper-v1": "ttp_rl.envs.tasks.peeling_gripper",
+    "PeelingGripperOOD-v1": "ttp_rl.envs.tasks.peeling_gripper",
 }
 
 
