@@ -13,7 +13,8 @@ is mixed into a task (before ``TactileTask``) that holds a peeler in its hand
   ``skin_grid`` columns over ``skin_theta``; ``n_z`` rows over ``L``), one visual box each; a
   :class:`~ttp_rl.envs.surface_marks.SurfaceMarks` decides when a patch comes off: the blade's
   loaded contact point within ``touch_radius`` of it, the blade's total normal force on the
-  vegetable in ``force_band`` and its tangential speed at least ``min_speed``. A peeled patch
+  vegetable in ``force_band`` and its tangential speed (its displacement over the control step,
+  in the surface's plane) at least ``min_speed``. A peeled patch
   takes the flesh's colour. A force above the band is a violation (an event); above
   ``gouge_force`` the blade has cut into the flesh: the episode fails;
 - **the skin's resistance**: while the blade presses, each simulation substep applies to the
@@ -170,6 +171,7 @@ class PeelingScene:
         self.blade_force, self.blade_speed, self.peak_force = 0.0, 0.0, 0.0
         self.peeled_now, self.violation_now, self.gouged = 0, False, False
         self._drag_at: tuple | None = None  # (point [3], normal [3], F_n) of the last press
+        self._last_origin = None  # the peeler's origin at the last control step
         self._step = 0
 
     # -- per step ------------------------------------------------------------------------------
@@ -179,16 +181,17 @@ class PeelingScene:
                          inv_dt=self.sim_freq)
         force = load.total
         speed = 0.0
+        body = self._blade_body
+        now = np.asarray(body.entity_pose.p, np.float64)  # the peeler's origin (world)
         if len(load):
-            # the blade's velocity at its contact, against the (fixed) vegetable's surface
+            # the blade's mean velocity over this control step (its displacement: the last
+            # substep's velocity carries the solver's jitter under a press, ~3 cm/s held still),
+            # in the plane of the (fixed) vegetable's surface
             at = load.points.mean(0)
-            body = self._blade_body
-            com = (body.entity_pose * body.cmass_local_pose).p
-            vel = np.asarray(body.linear_velocity) + np.cross(
-                np.asarray(body.angular_velocity), at - com)
             normal = load.normals.mean(0)
             normal /= max(np.linalg.norm(normal), 1e-12)
-            speed = tangential_speed(vel, normal)
+            if self._last_origin is not None:
+                speed = tangential_speed((now - self._last_origin) * self.control_freq, normal)
             local = (self._veg_inv.to_transformation_matrix()[:3, :3] @ load.points.T).T + \
                 self._veg_inv.p  # [N, 3] in the vegetable's frame
             self._drag_at = (at, normal, force)
@@ -199,6 +202,7 @@ class PeelingScene:
         done = self.skin.update(local, force=force, speed=speed, step=self._step)
         for i in done.tolist():
             self._patch_materials[i].base_color = list(_FLESH_RGBA)
+        self._last_origin = now
         self.blade_force, self.blade_speed = force, speed
         self.peak_force = max(self.peak_force, force)
         self.peeled_now, self.violation_now = len(done), self.skin.violations > before
