@@ -23,6 +23,7 @@ TASKS: dict[str, tuple[str, str]] = {
     "PlugInAxial": ("ttp_rl.envs.tasks.plug_in_axial", "TactilePlugInAxial-v1"),
     "SoftHard": ("ttp_rl.envs.tasks.soft_hard", "SoftHard-v1"),
     "PeelingGripper": ("ttp_rl.envs.tasks.peeling_gripper", "PeelingGripper-v1"),
+    "Peeling": ("ttp_rl.envs.tasks.peeling_inspire", "Peeling-v1"),
 }
 
 #: env id -> module that registers it.
@@ -35,6 +36,8 @@ TASK_MODULES: dict[str, str] = {
     "SoftHardOOD-v1": "ttp_rl.envs.tasks.soft_hard",
     "PeelingGripper-v1": "ttp_rl.envs.tasks.peeling_gripper",
     "PeelingGripperOOD-v1": "ttp_rl.envs.tasks.peeling_gripper",
+    "Peeling-v1": "ttp_rl.envs.tasks.peeling_inspire",
+    "PeelingOOD-v1": "ttp_rl.envs.tasks.peeling_inspire",
 }
 
 

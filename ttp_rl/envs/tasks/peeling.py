@@ -5,12 +5,14 @@ OOD: carrots, cucumbers) to rigid-body SAPIEN, which has no soft bodies. :class:
 is mixed into a task (before ``TactileTask``) that holds a peeler in its hand
 (:mod:`ttp_rl.envs.tasks.peeling_gripper`); it builds
 
-- **the vegetable**: a kinematic capsule lying along the world x axis (radius ``R`` and the
-  cylindrical part's length ``L`` drawn per episode; its axis ``axis_offset`` off its nominal y),
-  its flesh a pale capsule just inside the skin;
-- **the skin**: a ``(theta, z)`` grid of patches on the cylinder's side facing the robot's
-  +y side (:func:`~ttp_rl.envs.surface_marks.cylinder_grid`, ``theta`` from +y towards +z,
-  ``skin_grid`` columns over ``skin_theta``; ``n_z`` rows over ``L``), one visual box each; a
+- **the vegetable**: a kinematic capsule lying along the world x axis, its middle at
+  ``vegetable_position`` (radius ``R`` and the cylindrical part's length ``L`` drawn per
+  episode; its axis up to ``axis_offset`` off nominal along the skin's middle normal, the depth
+  the blade must find), its flesh a pale capsule just inside the skin;
+- **the skin**: a ``(theta, z)`` grid of patches on the cylinder's side the peeler works
+  (:func:`~ttp_rl.envs.surface_marks.cylinder_grid`, ``theta`` from +y towards +z,
+  ``skin_grid`` columns over ``skin_theta``: the gripper's +y side by default, the top for a
+  palm-down hand; ``n_z`` rows over ``L``), one visual box each; a
   :class:`~ttp_rl.envs.surface_marks.SurfaceMarks` decides when a patch comes off: the blade's
   loaded contact point within ``touch_radius`` of it, the blade's total normal force on the
   vegetable in ``force_band`` and its tangential speed (its displacement over the control step,
@@ -68,14 +70,17 @@ class PeelingScene:
     Keyword Args:
         radius: range of the vegetable's radius ``R`` (m), drawn per episode.
         length: range of its skin's length ``L`` along the axis (m), drawn per episode.
-        axis_offset: half-range of its axis's offset along y from nominal (m), drawn per
-            episode (the depth the blade must find).
+        axis_offset: half-range of its axis's offset from nominal (m) along the normal of the
+            skin's middle column (``column_normal(mean(skin_theta))``: y for the default span),
+            drawn per episode (the depth the blade must find).
+        skin_theta: ``(low, high)`` the skin grid's angular span (rad, from +y towards +z).
+        vegetable_position: ``(x, y, z)`` its middle's nominal position (world, m).
         force_band: ``(low, high)`` blade normal force (N) that peels a patch.
         min_speed: the blade's least tangential speed (m/s) for a patch to come off.
         gouge_force: a blade force above this (N) cuts the flesh: the episode fails.
         skin_drag: drag on the peeler per newton of blade force while it presses (N/N).
         blade_friction: friction coefficient of the blade on the vegetable.
-        skin_grid: ``(n_theta, n_z)`` patches over ``SKIN_THETA`` and over ``L``.
+        skin_grid: ``(n_theta, n_z)`` patches over ``skin_theta`` and over ``L``.
         touch_radius: a contact point within this distance (m) of a patch touches it.
         camera_eye, camera_target: the base camera's position and look-at point (world, m).
         camera_fov: its vertical field of view (rad).
@@ -84,6 +89,7 @@ class PeelingScene:
     def __init__(self, *args, radius=(0.020, 0.024), length=(0.11, 0.13), axis_offset=0.015,
                  force_band=(1.5, 3.5), min_speed=0.02, gouge_force=6.0, skin_drag=0.5,
                  blade_friction=0.05, skin_grid=(3, 20), touch_radius=0.004,
+                 skin_theta=SKIN_THETA, vegetable_position=(VEGETABLE_X, *VEGETABLE_AXIS),
                  camera_eye=(0.35, 0.45, 0.45), camera_target=(0.0, 0.0, 0.12),
                  camera_fov=math.pi / 2, **kwargs) -> None:
         self.radius_range = _range("radius", radius, 1e-3)
@@ -109,6 +115,16 @@ class PeelingScene:
         self.skin_grid = tuple(int(n) for n in skin_grid)
         if len(self.skin_grid) != 2 or min(self.skin_grid) < 1:
             raise ValueError(f"Peeling: skin_grid must be (n_theta, n_z) >= 1, got {skin_grid!r}")
+        self.skin_theta = tuple(float(t) for t in skin_theta)
+        if len(self.skin_theta) != 2 or not -math.pi <= self.skin_theta[0] <= \
+                self.skin_theta[1] <= math.pi:
+            raise ValueError(f"Peeling: skin_theta must be (low, high) within [-pi, pi] rad, got "
+                             f"{skin_theta!r}")
+        self.vegetable_position = tuple(float(v) for v in vegetable_position)
+        if len(self.vegetable_position) != 3 or not all(map(math.isfinite,
+                                                             self.vegetable_position)):
+            raise ValueError(f"Peeling: vegetable_position must be 3 finite coordinates (m), "
+                             f"got {vegetable_position!r}")
         self.camera_eye, self.camera_target = tuple(camera_eye), tuple(camera_target)
         self.camera_fov = float(camera_fov)
         if not 0 < self.camera_fov < math.pi:
@@ -142,10 +158,11 @@ class PeelingScene:
         flesh = sapien.render.RenderMaterial(base_color=list(_FLESH_RGBA))
         builder.add_capsule_visual(radius=r - 5e-4, half_length=half, material=flesh)
         n_theta, n_z = self.skin_grid
-        grid = cylinder_grid(r, self.veg_length, n_theta, n_z, theta_range=SKIN_THETA)
+        t0, t1 = self.skin_theta
+        grid = cylinder_grid(r, self.veg_length, n_theta, n_z, theta_range=self.skin_theta)
         self.patch_points = grid[:, [2, 0, 1]]  # [M, 3]: the axis along the actor's x
         theta = np.arctan2(grid[:, 1], grid[:, 0])  # [M]
-        arc = r * (SKIN_THETA[1] - SKIN_THETA[0]) / max(n_theta - 1, 1)
+        arc = r * (t1 - t0) / max(n_theta - 1, 1)
         self._patch_materials = []
         for p, t in zip(self.patch_points.tolist(), theta.tolist(), strict=True):
             mat = sapien.render.RenderMaterial(base_color=list(_SKIN_RGBA))
@@ -153,8 +170,10 @@ class PeelingScene:
             builder.add_box_visual(sapien.Pose(p=p, q=q), [self.veg_length / n_z / 2 * 0.95,
                                                           4e-4, arc / 2 * 0.95], material=mat)
             self._patch_materials.append(mat)
-        y, z = VEGETABLE_AXIS
-        builder.initial_pose = sapien.Pose(p=[VEGETABLE_X, y + self.veg_shift, z])
+        mid = 0.5 * (t0 + t1)  # the shift along the middle column's normal
+        x, y, z = self.vegetable_position
+        builder.initial_pose = sapien.Pose(p=[x, y + self.veg_shift * math.cos(mid),
+                                              z + self.veg_shift * math.sin(mid)])
         self.vegetable = builder.build_kinematic(name="vegetable")
         self._veg_body = self.vegetable._objs[0].find_component_by_type(
             sapien.physx.PhysxRigidBaseComponent)
