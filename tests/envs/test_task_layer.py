@@ -156,9 +156,9 @@ def test_an_unknown_task_lists_the_registered_ones(capsys):
     from ttp_rl.envs.tasks import get_task
 
     with pytest.raises(KeyError, match="registered tasks: PlugIn, PlugInAxial, SoftHard"):
-        get_task("Peeling")
+        get_task("Juggling")
     with pytest.raises(SystemExit):
-        main(["Peeling", "--episodes", "1"])
+        main(["Juggling", "--episodes", "1"])
     assert "registered tasks: PlugIn, PlugInAxial, SoftHard" in capsys.readouterr().err
 
 

@@ -75,7 +75,10 @@ class PeelingInspireEnv(PeelingScene, TactileTask, BaseEnv):
     **The peeler** is a handle lying on the palm array and a blade (a thin capsule across the
     palm, along the array's u) ``HAND_PEELER["blade_x"]`` out of the palm under its middle,
     held by :class:`~ttp_rl.envs.held_tool.HeldTool` (a D6 joint locks five axes, a preloaded
-    spring pulls the handle into the palm along its normal). Stroking a column, the hand is
+    spring pulls the handle into the palm along its normal: 2 N, more than the 0.6 N peeler's
+    weight palm down, else the handle floated off the palm and the blade bounced on the skin,
+    measured; a rotation spring, ``grip_torsion``, backs the locked rotations). Stroking a
+    column, the hand is
     rolled so the palm normal is the column's inward normal: the blade's normal force on the
     skin is then along the held tool's free axis and pushes the handle into the palm, whose
     array reads it (~270 counts per newton summed, over the grip's preload less the
@@ -83,7 +86,8 @@ class PeelingInspireEnv(PeelingScene, TactileTask, BaseEnv):
 
     **Touch decides.** The vegetable's radius and the height of its axis vary per episode (the
     axis up to ``axis_offset`` = 15 mm along the top's normal) while the force band spans about
-    a millimetre of press depth (the arm's PD stiffness); neither the state (the tcp pose) nor a
+    a millimetre of press depth (the arm's PD stiffness: 1.7-3.4 N per mm of the tcp's target past
+    the contact, measured); neither the state (the tcp pose) nor a
     64 px camera shows them to that precision: only the palm array tells when the blade touches
     and how hard it presses.
 
@@ -101,9 +105,10 @@ class PeelingInspireEnv(PeelingScene, TactileTask, BaseEnv):
         grip_torsion: the grip's rotational stiffness (N m/rad; a rotation spring on the held
             tool's joint, damped at 5% of it per rad/s): the joint's locked rotations alone
             (zero-range limits) chatter under the blade's force 4.5 cm off the palm (measured:
-            the peeler tipped up to 37 deg, the force jumping 0-12 N at a still press); a
-            fingers' grasp is that stiff. Forces along the palm normal are not sprung: they
-            reach the palm through the handle.
+            the peeler tipped up to 37 deg, the force jumping 0-12 N at a still press; at 50
+            N m/rad it still tipped 1.5 deg under the skin's drag, and an OOD episode gouged
+            where 500 peeled 33 cm, seed 100). Forces along the palm normal are not sprung: they reach the palm through
+            the handle.
         skin_theta: the skin grid's span (rad; default the top +-30 deg).
         vegetable_position: its middle's nominal position (world, m).
         **kwargs: :class:`~ttp_rl.envs.tasks.peeling.PeelingScene`'s (the vegetable, the skin,

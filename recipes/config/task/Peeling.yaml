@@ -1,0 +1,20 @@
+# @package _global_
+# Peeling-v1 / PeelingOOD-v1 (ttp_rl/envs/tasks/peeling_inspire.py): peel a fixed capsule
+# vegetable with a peeler held in the Inspire hand (the panda arm for the paper's Franka), palm
+# down on the vegetable's top; a skin patch comes off when the blade passes it at 1.5-3.5 N and
+# >= 2 cm/s; above 6 N the blade gouges (fail). The vegetable's axis lies +-15 mm off nominal
+# along the top's normal and its radius is 2.0-2.4 cm: only the palm array (the handle pressed
+# into it by the blade's force, ~270 counts per newton) tells where and how hard the blade is.
+# Metric: peeled_cm (summed axial length of the peeled patches). OOD: radius 2.5-2.8 cm,
+# 14-16 cm of skin.
+task:
+  name: Peeling
+  camera_size: 64        # base camera resolution = the model's image_size (+-15 mm ~ 1 px)
+  max_episode_steps: 300 # the expert's three strokes take 230-300
+  demo_episodes: 16
+  eval_episodes: 50      # per split
+  env: {}                # the ManiSkill task's keyword arguments (its defaults)
+  expert: {}             # the scripted expert's keyword arguments (PeelingInspireExpert's)
+train:
+  steps: 300
+  time_budget_s: 540
