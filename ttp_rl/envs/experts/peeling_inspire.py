@@ -7,8 +7,8 @@ frame), the hand's cell arrays ``("observation", "tactile_native", "inspire_righ
 ``is_init``; it plans with the task's nominal geometry (:mod:`ttp_rl.envs.peeling_geometry`),
 never an episode's draw. The force it feels is ``F = (S - S_0) / counts_per_newton``: the
 arrays' summed counts ``S`` less their free-air value ``S_0`` read before each approach
-(``counts_per_newton`` = 270 measured by still presses on seeds 100-101: the palm's counts
-over the blade's force 0.96-1.0 from 1 to 7 N).
+(``counts_per_newton`` = 270: by still presses and strokes on seeds 100-101 the palm's counts
+over 270 per newton read 0.92-1.0 of the blade's force from 1 to 12 N).
 
 For each skin column ``theta_c`` (``columns`` of them over the grid's span, the top +-30 deg),
 a stroke along the vegetable away from the robot, the hand rolled to the column:
@@ -29,10 +29,12 @@ a stroke along the vegetable away from the robot, the hand rolled to the column:
    more than ``max_extra`` past the contact;
 4. *retreat*: ``clear`` back out; the next column.
 
-With its touch zeroed (:class:`~ttp_rl.envs.evaluate.TouchZeroed`) it feels no contact: the
-approach runs to its full search and the stroke presses at the nominal depth, its regulation
-(reading zero) pushing ``max_extra`` deeper: it gouges where the vegetable is thick or high and
-strokes the air where it is thin or low.
+With its touch zeroed (:class:`~ttp_rl.envs.evaluate.TouchZeroed`) it feels no contact: where
+the skin lies before its search's end, the blocked tcp holds the slow target back (``lead``) and
+it presses there, still (no peel below ``min_speed``), until its step budget ends; then, and
+where the skin lies farther, it strokes at the nominal surface's depth, its regulation (reading
+zero) pushing ``max_extra`` deeper: it gouges where the vegetable is thick or high and strokes
+the air where it is thin or low.
 
 Writes the unified action ``[*B, 200]`` (``pd_ee_pose`` through ``UnifiedActionTransform``, the
 eef rotation relative to the gripper-down reference).
@@ -87,7 +89,9 @@ class PeelingInspireExpert(TensorDictModuleBase):
         fast_speed: the approach's advance per step until ``gap`` outside the expected skin
             (m).
         lead: how far the slow approach's target may run ahead of the tcp (m; the arm lags a
-            moving target, and a contact felt late presses past the band).
+            moving target, and a contact felt late presses past the band: at 0.8 mm a step
+            and a 1.5 mm lead the blade met the skin at 5.7-6.8 N within one step, gouging
+            seeds 108 and 126; at 0.6 mm and 0.8 mm the peaks on seeds 101-126 were 3-3.9 N).
         margin: how far inside the nominal skin's ends the strokes start and end (m).
         alternate: stroke back and forth; by default every stroke runs away from the robot
             (the strokes toward it lost the contact for a substep or two and then pressed past
@@ -103,8 +107,8 @@ class PeelingInspireExpert(TensorDictModuleBase):
                  touch_force: float = 0.6, target_force: float = 2.5, gain: float = 2e-4,
                  integral_gain: float = 1.5e-5, max_dz: float = 5e-4, max_extra: float = 0.004,
                  standoff: float = 0.022, gap: float = 0.004, clear: float = 0.015,
-                 search: float = 0.02, approach_speed: float = 8e-4, fast_speed: float = 2e-3,
-                 lead: float = 1.5e-3, stroke_speed: float = 0.003,
+                 search: float = 0.02, approach_speed: float = 6e-4, fast_speed: float = 2e-3,
+                 lead: float = 8e-4, stroke_speed: float = 0.003,
                  margin: float = 0.003, alternate: bool = False, max_step: float = 0.025,
                  seed: int = 0,
                  embodiment: str = "franka_inspire", sensor: str = "inspire_right") -> None:
