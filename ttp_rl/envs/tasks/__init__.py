@@ -24,6 +24,8 @@ TASKS: dict[str, tuple[str, str]] = {
     "SoftHard": ("ttp_rl.envs.tasks.soft_hard", "SoftHard-v1"),
     "PickPlaceChips": ("ttp_rl.envs.tasks.pick_place_chips", "PickPlaceChips-v1"),
     "VaseWiping": ("ttp_rl.envs.tasks.vase_wiping", "VaseWiping-v1"),
+    "PeelingGripper": ("ttp_rl.envs.tasks.peeling_gripper", "PeelingGripper-v1"),
+    "Peeling": ("ttp_rl.envs.tasks.peeling_inspire", "Peeling-v1"),
 }
 
 #: env id -> module that registers it.
@@ -38,6 +40,10 @@ TASK_MODULES: dict[str, str] = {
     "PickPlaceChipsOOD-v1": "ttp_rl.envs.tasks.pick_place_chips",
     "VaseWiping-v1": "ttp_rl.envs.tasks.vase_wiping",
     "VaseWipingOOD-v1": "ttp_rl.envs.tasks.vase_wiping",
+    "PeelingGripper-v1": "ttp_rl.envs.tasks.peeling_gripper",
+    "PeelingGripperOOD-v1": "ttp_rl.envs.tasks.peeling_gripper",
+    "Peeling-v1": "ttp_rl.envs.tasks.peeling_inspire",
+    "PeelingOOD-v1": "ttp_rl.envs.tasks.peeling_inspire",
 }
 
 
