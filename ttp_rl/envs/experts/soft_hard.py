@@ -31,6 +31,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ttp_rl import keys
+from ttp_rl.envs.experts.motion import close as _near
+from ttp_rl.envs.experts.motion import step_toward
 
 __all__ = ["SoftHardExpert"]
 
@@ -188,12 +190,4 @@ class SoftHardExpert(TensorDictModuleBase):
 
     def _toward(self, tcp: list[float], goal: list[float], step: float | None = None) -> list[float]:
         """A target at most ``step`` (default ``max_step``) from ``tcp`` toward ``goal``."""
-        step = self.max_step if step is None else step
-        d = [g - t for g, t in zip(goal, tcp)]
-        n = max(1e-9, sum(x * x for x in d) ** 0.5)
-        k = min(1.0, step / n)
-        return [t + k * x for t, x in zip(tcp, d)]
-
-
-def _near(a: list[float], b: list[float], tol: float) -> bool:
-    return all(abs(x - y) < tol for x, y in zip(a, b))
+        return step_toward(tcp, goal, self.max_step if step is None else step)

@@ -35,6 +35,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ttp_rl import keys
+from ttp_rl.envs.experts.motion import close as _near
+from ttp_rl.envs.experts.motion import step_toward
 
 __all__ = ["VaseWipingExpert"]
 
@@ -174,11 +176,4 @@ class VaseWipingExpert(TensorDictModuleBase):
 
     def _toward(self, tcp: list[float], goal: list[float]) -> list[float]:
         """A target at most ``max_step`` from ``tcp`` toward ``goal``."""
-        d = [g - t for g, t in zip(goal, tcp)]
-        n = max(1e-9, sum(x * x for x in d) ** 0.5)
-        k = min(1.0, self.max_step / n)
-        return [t + k * x for t, x in zip(tcp, d)]
-
-
-def _near(a: list[float], b: list[float], tol: float) -> bool:
-    return all(abs(x - y) < tol for x, y in zip(a, b))
+        return step_toward(tcp, goal, self.max_step)
