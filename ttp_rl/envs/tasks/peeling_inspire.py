@@ -11,7 +11,6 @@ imports sapien / mani_skill and registers the env ids.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 from ttp_rl.envs.vulkan import import_sapien
@@ -22,7 +21,6 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from mani_skill.envs.sapien_env import BaseEnv  # noqa: E402
 from mani_skill.utils.registration import register_env  # noqa: E402
-from mani_skill.utils.scene_builder.table import TableSceneBuilder  # noqa: E402
 
 import ttp_rl.envs.robots.panda_inspire  # noqa: E402,F401  (registers the agent)
 from ttp_rl.envs.held_tool import HeldTool  # noqa: E402
@@ -34,13 +32,13 @@ from ttp_rl.envs.peeling_geometry import (  # noqa: E402
 )
 from ttp_rl.envs.robots.inspire_arrays import inspire_cell_arrays  # noqa: E402
 from ttp_rl.envs.task_spec import RobotSpec, SensorSpec, TaskSpec  # noqa: E402
-from ttp_rl.envs.tasks.base import TactileTask  # noqa: E402
+from ttp_rl.envs.tasks.inspire_table import ROBOT_BASE, InspireTableTask  # noqa: E402
 from ttp_rl.envs.tasks.peeling import PeelingScene  # noqa: E402
 
 __all__ = ["PeelingInspireEnv", "PeelingInspireOODEnv", "PEELING_INSPIRE", "ROOT"]
 
 #: the panda's base (world, m), as SoftHard-v1's / VaseWiping-v1's
-ROOT = (-0.615, 0.0, 0.0)
+ROOT = ROBOT_BASE  # the robot base (world, m): InspireTableTask's
 PEELING_INSPIRE = TaskSpec(
     name="Peeling",
     env_id="Peeling-v1",
@@ -63,7 +61,7 @@ _STEEL, _GRIP = (0.75, 0.75, 0.78, 1.0), (0.15, 0.35, 0.2, 1.0)
 
 
 @register_env("Peeling-v1", max_episode_steps=300)
-class PeelingInspireEnv(PeelingScene, TactileTask, BaseEnv):
+class PeelingInspireEnv(PeelingScene, InspireTableTask, BaseEnv):
     """
     **Task Description:**
     A panda arm (for the paper's Franka) with an Inspire right hand holds a peeler against its
@@ -143,17 +141,9 @@ class PeelingInspireEnv(PeelingScene, TactileTask, BaseEnv):
         super().__init__(*args, robot_uids=robot_uids, skin_theta=skin_theta,
                          vegetable_position=vegetable_position, **kwargs)
 
-    def sensor_specs(self) -> tuple[SensorSpec, ...]:
-        (arrays,) = self.task_spec.sensors
-        return (dataclasses.replace(arrays, noise_std=self.tactile_noise),)
-
     # -- scene ---------------------------------------------------------------------------------
-    def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=list(ROOT)))
-
     def _load_scene(self, options: dict):
-        self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0.0)
-        self.table_scene.build()
+        self.build_table()
         self.build_vegetable()
         palm = inspire_cell_arrays("right")[-1]
         self.peeler = self._build_peeler()
@@ -200,9 +190,7 @@ class PeelingInspireEnv(PeelingScene, TactileTask, BaseEnv):
 
     # -- episode -------------------------------------------------------------------------------
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        self.table_scene.initialize(env_idx)
-        self.agent.reset(self.agent.keyframes["rest"].qpos)
-        self.agent.robot.set_pose(sapien.Pose(p=list(ROOT)))
+        self.reset_robot(env_idx)
         self.held.seat()
         self.grip_force = 0.0
         self.reset_skin()
