@@ -16,7 +16,9 @@ training loop :func:`ttp_rl.train.trainer.train` with the paper's post-training 
 :func:`ttp_rl.envs.evaluate.evaluate_policy` of the env actor
 (:func:`ttp_rl.envs.actor.make_env_actor`) on the ID and OOD splits.
 ``<run_dir>/metrics.json`` holds ``id_success``, ``ood_success``, ``expert_id_success``,
-``expert_ood_success``, ``episodes_per_split``, ``wall_s`` and the details (init, intervals,
+``expert_ood_success``, ``episodes_per_split``, ``wall_s``, ``metrics`` / ``expert_metrics``
+(the task's ``info`` metrics per split with intervals; ``metric`` names the first, e.g.
+``peeled_cm``, which the printed summary shows) and the details (init, intervals,
 demo cache, evaluation). The final checkpoint ``<run_dir>/checkpoints/step_<N>/`` (safetensors +
 JSON) is a self-contained policy: its weights, ``ttp_config``, the normalisers' statistics and
 the env actor's settings (``extra_state.env_actor``: task, tactile or blind, replan interval,
@@ -151,10 +153,18 @@ def _summary(m: dict) -> str:
         fmt = lambda v: f"{'-':>10}" if v is None else f"{v:10.2f}"  # noqa: E731
         return f"{name:<22}{fmt(a)}{fmt(b)}"
 
+    def mean(who, split):  # the task's first metric (e.g. peeled_cm), None where absent
+        entry = (m.get(f"{who}metrics") or {}).get(split) or {}
+        return entry.get(m["metric"], {}).get("mean") if m.get("metric") else None
+
     rows = [f"{'':<22}{'ID':>10}{'OOD':>10}",
             row("TTP (post-trained)", m["id_success"], m["ood_success"])]
+    if m.get("metric"):
+        rows.append(row(f"  {m['metric']}", mean("", "id"), mean("", "ood")))
     if m.get("expert_id_success") is not None:
         rows.append(row("scripted expert", m["expert_id_success"], m["expert_ood_success"]))
+        if m.get("metric"):
+            rows.append(row(f"  {m['metric']}", mean("expert_", "id"), mean("expert_", "ood")))
     rows.append(f"task {m['task']['name']}, episodes per split {m['episodes_per_split']}, init "
                 f"{m['init']['mode']}, tactile {m['tactile']}, wall time {m['wall_s']:.0f} s")
     return "\n".join(rows)
@@ -323,6 +333,11 @@ def run(cfg: DictConfig) -> dict:
         "episodes_per_split": n, "wall_s": time.perf_counter() - t0,
         "id_interval": splits["id"]["success_rate"],
         "ood_interval": splits["ood"]["success_rate"] if "ood" in splits else None,
+        # the task's info metrics per split, with intervals ({split: {name: {mean, low, high, n}}})
+        "metric": spec.metrics[0] if spec.metrics else None,
+        "metrics": {k: v["metrics"] for k, v in splits.items()},
+        "expert_metrics": {k: v["metrics"] for k, v in expert["splits"].items()} if expert
+        else None,
         "task": {"name": spec.name, "splits": spec.splits,
                  "env": OmegaConf.to_container(task.env, resolve=True) if task.get("env") else {},
                  "expert": _expert_kwargs(task)},

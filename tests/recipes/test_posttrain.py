@@ -56,6 +56,13 @@ def test_end_to_end_soft_hard(tmp_path):
     assert "franka_inspire" in json.dumps(info)  # the demos carry the task's embodiment
     report = json.loads((tmp_path / "run" / "eval_policy.json").read_text())
     assert set(report["splits"]) == {"id", "ood"}
+    # the task's own metrics, per split with intervals, as the summary reports them
+    from ttp_rl.envs.tasks import get_task
+
+    assert m["metric"] == get_task("SoftHard").metrics[0] and m["expert_metrics"] is None
+    for split in ("id", "ood"):
+        assert m["metrics"][split] == report["splits"][split]["metrics"]
+        assert set(m["metrics"][split][m["metric"]]) >= {"mean", "low", "high", "n"}
     # the run's final checkpoint is a policy the evaluation command runs on its own
     from ttp_rl.envs.evaluate import main
 

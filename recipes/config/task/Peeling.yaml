@@ -18,3 +18,7 @@ task:
 train:
   steps: 300
   time_budget_s: 540
+# the policy re-plans every 12 steps of its 24-step chunk (the cameras render only then): a
+# 300-step episode is 25 queries instead of the default interval's 38
+eval:
+  replan_interval: 12
