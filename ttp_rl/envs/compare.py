@@ -10,7 +10,9 @@ says whether the two success rates differ::
 
 prints, as its last line, one JSON object: per split both success counts, the discordant pairs
 (``a_only``: episodes only policy A solved, ``b_only``), the difference in success rate and
-McNemar's exact two-sided p-value.
+McNemar's exact two-sided p-value; and for every numeric metric both reports carry per episode
+(e.g. Peeling's ``peeled_cm``), the paired difference A - B: its mean over the episodes with
+the 95% Student-t interval of the per-episode differences (``metrics``).
 """
 
 from __future__ import annotations
@@ -71,7 +73,31 @@ def compare_reports(a: dict, b: dict) -> dict:
             "env_id": sa["env_id"], "n": n, "a_successes": sum(ra), "b_successes": sum(rb),
             "a_only": a_only, "b_only": b_only, "difference": (sum(ra) - sum(rb)) / n,
             "mcnemar_p": mcnemar_exact(a_only, b_only),
+            "metrics": _paired_metrics(sa["per_episode"], sb["per_episode"]),
         }
+    return out
+
+
+#: per-episode entries that are bookkeeping, not a task's metric
+_NOT_METRICS = frozenset({"traj_id", "seed", "steps", "success", "physics_unstable",
+                          "action_clip_count"})
+
+
+def _paired_metrics(rows_a: Sequence[dict], rows_b: Sequence[dict]) -> dict:
+    """``{name: {"a_mean", "b_mean", "difference": {mean, low, high, n}}}`` for every numeric
+    metric every episode of both reports has (the difference: A - B per episode, its mean and
+    95% Student-t interval)."""
+    from ttp_rl.envs.evaluate import mean_interval
+
+    names = set.intersection(*(set(r) for r in (*rows_a, *rows_b))) - _NOT_METRICS
+    out = {}
+    for name in sorted(names):
+        a = [r[name] for r in rows_a]
+        b = [r[name] for r in rows_b]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in a + b):
+            continue
+        out[name] = {"a_mean": sum(a) / len(a), "b_mean": sum(b) / len(b),
+                     "difference": mean_interval([x - y for x, y in zip(a, b)])}
     return out
 
 
