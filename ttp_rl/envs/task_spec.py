@@ -131,6 +131,9 @@ class TaskSpec:
         category: the paper's task category (``"fine-grained"``, ``"contact-rich & fragile"``,
             ``"vision defect"``).
         paper_task: the paper's task it ports.
+        score: the task's headline measure, higher is better: ``"success"`` (the success
+            rate) or one of ``metrics`` (Peeling's ``peeled_cm``, the paper's own measure); the
+            benchmark suite (:mod:`ttp_rl.suite.report`) reports it first.
         revision: the task's design revision: raise it when its dynamics or defaults change
             under the same name (cached demos and expert reports are keyed by it).
     """
@@ -150,6 +153,7 @@ class TaskSpec:
     control_freq: int = 20
     category: str = ""
     paper_task: str = ""
+    score: str = "success"
     revision: int = 1
 
     def __post_init__(self) -> None:
@@ -161,6 +165,9 @@ class TaskSpec:
         sides = [r.side for r in self.robots]
         if len(set(sides)) != len(sides):
             raise ValueError(f"task {self.name!r}: its robots' sides {sides} are not distinct")
+        if self.score != "success" and self.score not in self.metrics:
+            raise ValueError(f"task {self.name!r}: score {self.score!r} is neither 'success' nor "
+                             f"one of its metrics {list(self.metrics)}")
         uids = [s.uid for s in self.sensors]
         if len(set(uids)) != len(uids):
             raise ValueError(f"task {self.name!r}: sensor uids {uids} are not distinct")

@@ -47,6 +47,7 @@ PEELING_GRIPPER = TaskSpec(
     instruction="peel the skin off the vegetable with the peeler",
     sensors=(SensorSpec("gel_pads", kind="gripper_gel_pad", pads=panda_gel_pads()),),
     metrics=("peeled_cm", "peeled_share", "violations", "peak_blade_force"),
+    score="peeled_cm",  # the paper's measure: cm of skin peeled
     touch_info=("pad_force",),
     control_mode="pd_ee_pose",
     expert="ttp_rl.envs.experts.peeling:PeelingGripperExpert",

@@ -52,6 +52,7 @@ PEELING_INSPIRE = TaskSpec(
     sensors=(SensorSpec("inspire_right", kind="inspire_piezo", pads=inspire_cell_arrays("right"),
                         hand="right", options={"max_pressure": 1.0e6}),),
     metrics=("peeled_cm", "peeled_share", "violations", "peak_blade_force"),
+    score="peeled_cm",  # the paper's measure: cm of skin peeled
     control_mode="pd_ee_pose",
     expert="ttp_rl.envs.experts.peeling_inspire:PeelingInspireExpert",
     category="contact-rich & fragile",

@@ -1,0 +1,77 @@
+"""recipes/suite.py: a quick suite on a tiny task list, killed in the middle and started again,
+recomputes nothing it had finished and writes its three files."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "recipes"))
+
+import suite  # noqa: E402
+
+
+def _overrides(tmp_path):
+    return ["suite.quick=true", "tasks=[PlugIn]", "policies=[expert,expert_blind,ttp]",
+            "init=none", f"out_dir={tmp_path / 'suite'}", "threads=1",
+            f"posttrain=['demos.cache_dir={tmp_path / 'cache'}']"]
+
+
+def test_unknown_tasks_and_policies_are_refused_by_name():
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(suite.CONFIG_DIR), version_base=None):
+        with pytest.raises(SystemExit, match=r"\['Nope'\] have no config"):
+            suite.task_names(compose("suite", overrides=["tasks=[PlugIn,Nope]"]))
+        with pytest.raises(SystemExit, match=r"\['oracle'\] unknown"):
+            suite.run(compose("suite", overrides=["policies=[expert,oracle]"]))
+    from ttp_rl.envs.tasks import TASKS
+
+    with initialize_config_dir(str(suite.CONFIG_DIR), version_base=None):
+        every = suite.task_names(compose("suite"))
+    assert every == sorted(n for n, (m, _) in TASKS.items() if m.startswith("ttp_rl.envs.tasks."))
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_a_killed_quick_suite_resumes_and_writes_its_report(tmp_path):
+    out = tmp_path / "suite"
+    env = {**os.environ, "TTP_RL_PROGRESS": "log"}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "recipes" / "suite.py"),
+                             *_overrides(tmp_path)], cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    finished = out / "PlugIn" / "expert_blind" / "cell.json"
+    deadline = time.monotonic() + 600
+    while not finished.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)  # in the middle of the post-training cell
+    _, err = proc.communicate()
+    assert finished.exists(), err.decode()[-3000:]
+    assert not (out / "PlugIn" / "ttp-seed0" / "cell.json").exists()
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("PlugIn/*/cell.json")}
+    assert len(stamps) == 2
+
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(suite.CONFIG_DIR), version_base=None):
+        report = suite.run(compose("suite", overrides=_overrides(tmp_path)))
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # not recomputed
+    assert (out / "PlugIn" / "ttp-seed0" / "cell.json").exists()
+    for name in ("report.json", "report.md", "report.png"):
+        assert (out / name).stat().st_size > 0
+    on_disk = json.loads((out / "report.json").read_text())
+    assert on_disk["settings"]["quick"] is True and on_disk["settings"]["episodes"] == 1
+    policies = report["tasks"]["PlugIn"]["policies"]
+    assert set(policies) == {"expert", "expert_blind", "ttp"}
+    assert policies["ttp"]["train_steps"] == [2]
+    for body in policies.values():
+        assert {"id", "ood"} <= set(body["splits"])
+        assert body["splits"]["id"]["episodes"][0]["steps"] <= 24  # quick's episode length
+    assert "| ttp |" in (out / "report.md").read_text()
