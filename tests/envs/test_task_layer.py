@@ -202,3 +202,17 @@ def test_touch_zeroed_hides_every_reading():
     assert seen["state"].all()  # proprioception kept
     assert td[keys.TACTILE_KEY].all()  # the caller's tensordict is not changed
     assert keys.ACTION_KEY in td.keys(True)
+
+
+def test_a_task_scores_by_success_or_by_one_of_its_metrics():
+    """The suite's headline measure: Peeling's cm peeled; a score the task does not record is
+    refused at declaration, naming the metrics it has."""
+    from ttp_rl.envs.task_spec import RobotSpec, TaskSpec
+    from ttp_rl.envs.tasks import get_task
+
+    assert get_task("Peeling").score == "peeled_cm" and get_task("PlugIn").score == "success"
+    with pytest.raises(ValueError, match=r"score 'cm' is neither 'success' nor one of its metrics"
+                                         r" \['peeled_cm'\]"):
+        TaskSpec(name="X", env_id="X-v1", embodiment="franka_inspire",
+                 robots=(RobotSpec("panda_inspire_right"),), instruction="x",
+                 metrics=("peeled_cm",), score="cm")
