@@ -12,7 +12,8 @@
 The recipe only builds objects from the Hydra config (recipes/config/pretrain_bc.yaml); the
 training loop is :func:`ttp_rl.train.trainer.train`, the metrics
 :func:`ttp_rl.eval.pretrain.evaluate_pretraining`. The run directory receives ``metrics.json``
-(``initial`` / ``final`` validation metrics, ``steps``, ``wall_s``), ``train.csv``-style logs,
+(``initial`` / ``final`` validation metrics, ``test``: the held-out test split's with
+``data.test_fraction > 0``, ``steps``, ``wall_s``), ``train.csv``-style logs,
 checkpoints (safetensors + JSON) and Hydra's config.
 """
 
@@ -177,7 +178,7 @@ def run(cfg: DictConfig) -> dict:
         root = Path(obj[0])
     d = cfg.data
     common = dict(chunk=d.chunk, history=d.history, stride=d.stride, val_fraction=d.val_fraction,
-                  seed=cfg.seed, native=native_mapping(d) if d.path is not None else None)
+                  test_fraction=float(d.test_fraction), seed=cfg.seed, native=native_mapping(d) if d.path is not None else None)
     config = _model_config(cfg)
     size = (config.image_size, config.image_size)
     train_ds = TactileChunkDataset(root, split="train", fraction=d.fraction, image_size=size, **common)
@@ -188,7 +189,12 @@ def run(cfg: DictConfig) -> dict:
                                      action_normalizer=norms["action"], delta=d.delta_actions)
     train_ds.normalizer = transform
     val_ds = TactileChunkDataset(root, split="val", image_size=size, normalizer=transform, **common)
-    log.info("data %s: %d train / %d val samples", root, len(train_ds), len(val_ds))
+    test_ds = None  # the held-out test split (data.test_fraction > 0), scored once at the end
+    if d.test_fraction:
+        test_ds = TactileChunkDataset(root, split="test", image_size=size, normalizer=transform,
+                                      **common)
+    log.info("data %s: %d train / %d val / %d test samples", root, len(train_ds), len(val_ds),
+             len(test_ds) if test_ds is not None else 0)
 
     policy = make_ttp_policy(config).to(info.device)
     if cfg.train.compile:  # the training forward only; sampling (validation) stays eager
@@ -298,15 +304,28 @@ def run(cfg: DictConfig) -> dict:
             rerun_log.close()
     if not info.is_main:
         return {}
+    test = None
+    if test_ds is not None and human:  # the final model on the held-out test episodes
+        torch.manual_seed(cfg.eval.seed)
+        test_loader = make_dataloader(test_ds, batch_size=cfg.eval.batch_size, shuffle=False,
+                                      num_workers=0)
+        with precision.autocast():
+            test = evaluate_pretraining(policy=policy, batches=test_loader,
+                                        state_normalizer=norms["state"],
+                                        action_normalizer=norms["action"], hands=hands,
+                                        max_batches=cfg.eval.test_batches,
+                                        delta_actions=d.delta_actions,
+                                        num_samples=cfg.eval.num_samples, progress="test")
     evals = {e["step"]: e for e in result.evals}
     initial = {k: v for k, v in evals.get(0, {}).items() if k != "step"}
     final = {k: v for k, v in evals.get(sized.steps, {}).items() if k != "step"}
     metrics = {
-        "initial": initial, "final": final, "steps": result.steps,
+        "initial": initial, "final": final, "test": test, "steps": result.steps,
         "wall_s": time.perf_counter() - t0, "process_wall_s": time.perf_counter() - _T_START,
         "train_wall_s": result.wall_s, "budget": sized.as_dict(),
         "resumed_from": result.resumed_from,
         "dataset": str(root), "train_samples": len(train_ds), "val_samples": len(val_ds),
+        "test_samples": len(test_ds) if test_ds is not None else 0,
         "precision": precision.as_dict(),
         "last_train": result.history[-1] if result.history else None,
         "checks": {

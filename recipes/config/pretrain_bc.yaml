@@ -36,6 +36,8 @@ data:
   stride: 8            # d
   fraction: 1.0        # data-scaling ablation: 0.1 | 0.25 | 0.5 | 0.75 | 1.0 of the train episodes
   val_fraction: 0.1
+  test_fraction: 0.0   # > 0: that share of episodes held out (the same for every seed) and scored
+                       # once at the end (metrics.json "test"); recipes/ablate_pretrain.py uses 0.1
   num_workers: 0       # DataLoader workers (0 is fastest on 2 cores: see benchmarks/bench_data.py)
   normalization: quantile  # quantile (q01/q99 -> [-1, 1]) | mean_std | min_max
   delta_actions: true  # chunks relative to the current state (openpi's DeltaActions); see ttp_rl/spaces/delta.py
@@ -79,6 +81,7 @@ eval:
   # forecast for absolute error (ttp_rl/eval/pretrain.py says why one sample is not scored)
   num_samples: 5
   seed: 1234
+  test_batches: 8      # batches of the test split scored at the end (null: all of them)
 
 log:
   backend: csv         # csv | tensorboard

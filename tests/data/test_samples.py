@@ -88,6 +88,25 @@ def test_split_by_episode_and_fraction():
         split_episodes(5, split="train", val_fraction=0.1, fraction=0.0)
 
 
+def test_a_test_split_is_the_same_for_every_seed_and_in_no_other_split():
+    test = split_episodes(50, split="test", val_fraction=0.2, test_fraction=0.1, seed=3)
+    assert len(test) == 5
+    assert test == split_episodes(50, split="test", val_fraction=0.1, test_fraction=0.1, seed=9)
+    for seed in (3, 4):
+        kw = dict(val_fraction=0.2, test_fraction=0.1, seed=seed)
+        train, val = (split_episodes(50, split=s, **kw) for s in ("train", "val"))
+        assert sorted(train + val + test) == list(range(50)) and len(val) == 9
+        sub = split_episodes(50, split="train", fraction=0.1, **kw)
+        assert set(sub) <= set(train) and not set(sub) & set(test)
+    # without a test split the splits are those of before (the README's validation numbers)
+    assert split_episodes(50, split="val", val_fraction=0.2, seed=3, test_fraction=0.0) == \
+        split_episodes(50, split="val", val_fraction=0.2, seed=3)
+    with pytest.raises(ValueError, match="needs test_fraction > 0"):
+        split_episodes(50, split="test", val_fraction=0.2)
+    with pytest.raises(ValueError, match="val_fraction \\+ test_fraction < 1"):
+        split_episodes(50, split="train", val_fraction=0.6, test_fraction=0.5)
+
+
 def test_dataset_split_and_dataloader(root, tmp_path):
     kw = dict(chunk=4, history=2, stride=1, image_size=(16, 16), val_fraction=0.34, cache_dir=tmp_path, seed=1)
     train = TactileChunkDataset(root, split="train", **kw)

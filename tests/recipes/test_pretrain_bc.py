@@ -52,8 +52,10 @@ def _weights(run_dir: Path, step: int) -> dict[str, torch.Tensor]:
 def test_short_run_writes_metrics_and_checkpoint(dataset, tmp_path):
     run_dir = tmp_path / "run"
     _run([f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=3", "train.eval_every=0",
-          "train.checkpoint_every=0", "log.rerun=true", *SMALL])
+          "train.checkpoint_every=0", "log.rerun=true", "data.test_fraction=0.2", *SMALL])
     metrics = json.loads((run_dir / "metrics.json").read_text())
+    # data.test_fraction: one of the 5 episodes held out and scored once, after training
+    assert metrics["test_samples"] > 0 and set(metrics["test"]) == set(metrics["final"])
     rrd = run_dir / "rerun" / "val.rrd"  # validation predictions, one logged per evaluation
     verify = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
                             capture_output=True, text=True, timeout=120)

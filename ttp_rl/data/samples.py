@@ -67,24 +67,47 @@ __all__ = ["TactileChunkDataset", "split_episodes", "make_dataloader", "collate_
 log = logging.getLogger(__name__)
 
 
+#: the seed of the test split's draw: fixed, so every run seed (and every ablation) is scored on
+#: the same held-out episodes
+TEST_SPLIT_SEED = 7919
+
+
 def split_episodes(
-    num_episodes: int, *, split: str, val_fraction: float, fraction: float = 1.0, seed: int = 0
+    num_episodes: int, *, split: str, val_fraction: float, fraction: float = 1.0, seed: int = 0,
+    test_fraction: float = 0.0,
 ) -> list[int]:
     """The episode indices of a split, deterministic for ``seed``.
 
-    A seeded permutation of all episodes puts the first ``round(val_fraction * E)`` (at least one
-    when ``val_fraction > 0`` and ``E >= 2``) in ``"val"`` and the rest in ``"train"``;
-    ``fraction`` then keeps a uniformly drawn subset of the TRAIN episodes (the data-scaling
-    ablation; at least one). Val episodes are never in train.
+    With ``test_fraction > 0``, a permutation seeded with :data:`TEST_SPLIT_SEED` (not ``seed``)
+    first puts ``round(test_fraction * E)`` episodes (at least one) in ``"test"``: the same
+    held-out episodes whatever the run's seed, which no tuning looks at. Of the others, a
+    ``seed``-ed permutation puts the first ``round(val_fraction * E')`` (at least one when
+    ``val_fraction > 0`` and ``E' >= 2``) in ``"val"`` and the rest in ``"train"``; ``fraction``
+    then keeps a uniformly drawn subset of the TRAIN episodes (the data-scaling ablation; at
+    least one). No episode is in two splits; ``test_fraction=0`` gives the splits of before.
     """
-    if split not in ("train", "val"):
-        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
+    if split not in ("train", "val", "test"):
+        raise ValueError(f"split must be 'train', 'val' or 'test', got {split!r}")
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
+    if not 0.0 <= test_fraction < 1.0 or test_fraction + val_fraction >= 1.0:
+        raise ValueError(f"test_fraction must be in [0, 1) with val_fraction + test_fraction < 1, "
+                         f"got test_fraction={test_fraction!r}, val_fraction={val_fraction!r}")
+    if split == "test" and test_fraction == 0.0:
+        raise ValueError("split 'test' needs test_fraction > 0")
+    rest = list(range(num_episodes))
+    if test_fraction > 0:
+        held = torch.randperm(num_episodes,
+                              generator=torch.Generator().manual_seed(TEST_SPLIT_SEED)).tolist()
+        n_test = min(max(round(test_fraction * num_episodes), 1), num_episodes - 1)
+        if split == "test":
+            return sorted(held[:n_test])
+        rest = sorted(held[n_test:])
     gen = torch.Generator().manual_seed(seed)
-    perm = torch.randperm(num_episodes, generator=gen).tolist()
+    perm = [rest[i] for i in torch.randperm(len(rest), generator=gen).tolist()]
+    num_episodes = len(rest)
     n_val = round(val_fraction * num_episodes)
     if val_fraction > 0 and num_episodes >= 2:
         n_val = min(max(n_val, 1), num_episodes - 1)
@@ -110,8 +133,9 @@ class TactileChunkDataset(Dataset):
         stride: tactile history stride d.
         image_size: ``(H, W)`` of the returned images (frames are resized once, in the cache).
         cameras: video features in ``V`` order (default: all of the dataset's).
-        split: ``"train"`` or ``"val"`` (by episode, see :func:`split_episodes`).
+        split: ``"train"``, ``"val"`` or ``"test"`` (by episode, see :func:`split_episodes`).
         val_fraction: share of episodes held out for validation.
+        test_fraction: share of episodes held out for testing (drawn with a fixed seed).
         fraction: share of train episodes kept (data-scaling ablation).
         normalizer: applied to each batch: either a mapping key -> normaliser with
             ``normalize(x, embodiment_id)`` (e.g. ``{STATE_KEY: state_norm, ACTION_CHUNK_KEY:
@@ -137,6 +161,7 @@ class TactileChunkDataset(Dataset):
         split: str = "train",
         val_fraction: float = 0.1,
         fraction: float = 1.0,
+        test_fraction: float = 0.0,
         normalizer: Mapping[NestedKey, object] | Callable[[TensorDictBase], TensorDictBase] | None = None,
         cache_dir: str | os.PathLike | None = None,
         seed: int = 0,
@@ -169,7 +194,8 @@ class TactileChunkDataset(Dataset):
         cache = open_frame_cache(dataset, **self._cache_args)
         self._cache_path = cache.path
         chosen = set(split_episodes(len(dataset), split=split, val_fraction=val_fraction,
-                                    fraction=fraction, seed=seed))
+                                    fraction=fraction, seed=seed,
+                                    test_fraction=test_fraction))
         self.episodes = [i for i, ep in enumerate(cache.episode_index.tolist()) if ep in chosen]
         if not self.episodes:
             raise ValueError(f"{self.root}: split {split!r} has no (valid) episode")
