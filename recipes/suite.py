@@ -116,8 +116,11 @@ def run(cfg: DictConfig) -> dict:
     cells = make_cells(tasks, list(cfg.policies), [int(s) for s in cfg.seeds])
 
     def settings(cell) -> dict:  # what shapes a cell's result (its cache key)
-        s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed),
-             "overrides": _cell_overrides(cfg, cell.task, extra, episodes)}
+        overrides = _cell_overrides(cfg, cell.task, extra, episodes)
+        if cell.policy in UNTRAINED:  # only the task's settings shape an expert's episodes
+            overrides = [o for o in overrides if o.startswith(("task", "eval.seed=",
+                                                               "eval.episodes_per_split="))]
+        s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed), "overrides": overrides}
         if cell.policy in TRAINED:
             s["init"] = init if "{init}" in " ".join(TRAINED[cell.policy]) else "none"
         return s
