@@ -81,16 +81,27 @@ def _cell_overrides(cfg, task: str, extra: list[str], episodes: int) -> list[str
 
 
 def resolve_suite_init(cfg: DictConfig, task: str, extra: list[str], episodes: int) -> str:
-    """``init`` as the path every trained cell starts from (``none`` stays ``none``)."""
+    """``init`` as the path every trained cell starts from (``none`` stays ``none``).
+
+    ``init=auto`` is resolved once per suite directory and recorded in ``<out_dir>/init.json``:
+    a resumed suite keeps its checkpoint even when a newer pre-training has appeared since."""
     from _posttrain_init import resolve_init
 
     if str(cfg.init) == "none" or not any(p in TRAINED for p in cfg.policies):
         return "none"
+    recorded = Path(cfg.out_dir) / "init.json"
+    if str(cfg.init) == "auto" and recorded.exists():
+        path = json.loads(recorded.read_text())["checkpoint"]
+        log.info("init=auto: this suite's checkpoint, %s (recorded in %s)", path, recorded)
+        return path
     overrides = [*_cell_overrides(cfg, task, extra, episodes), f"init={cfg.init}"]
     if cfg.suite.quick:  # a smoke run pre-trains (or finds its pre-training) in its own folder
         overrides.append(f"pretrain.search_dir={Path(cfg.out_dir) / 'pretrain_bc'}")
     checkpoint, record = resolve_init(compose_posttrain(overrides))
     log.info("init: %s", record)
+    if str(cfg.init) == "auto":
+        recorded.parent.mkdir(parents=True, exist_ok=True)
+        recorded.write_text(json.dumps({"checkpoint": str(checkpoint), "resolved": record}) + "\n")
     return str(checkpoint)
 
 
