@@ -75,3 +75,22 @@ def test_the_three_files(tmp_path):
     assert "| ttp | 50% (22-78) | 50% (22-78) | 300, 300 | 1.0 min, 1.0 min |" in md
     assert "| fine-grained | ttp |" in md and md == markdown(report)
     assert paths["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and paths["png"].stat().st_size > 5000
+
+
+def test_policies_are_paired_on_the_same_episodes():
+    recs = _records() + [
+        _record("Pick", "blind", 0, [0, 0, 1, 0], steps=300),
+        _record("Pick", "blind", 1, [0, 1, 0, 0], steps=300),
+        _record("Peel", "blind", 0, [0] * 4, cm=[1.0, 2.0, 3.0, 2.0], steps=300),
+        _record("Peel", "blind", 1, [0] * 4, cm=[1.0, 4.0, 2.0, 2.0], steps=300)]
+    report = build_report(recs, tasks=TASKS, settings={})
+    pick = report["tasks"]["Pick"]["paired"]["ttp_vs_blind"]["id"]
+    # ttp 1010 1100 vs blind 0010 0100: two episodes only ttp solved
+    assert (pick["a_only"], pick["b_only"], pick["n"]) == (2, 0, 8)
+    assert pick["mcnemar_p"] == pytest.approx(0.5) and "score_difference" not in pick
+    peel = report["tasks"]["Peel"]["paired"]["ttp_vs_blind"]["ood"]
+    assert peel["score_difference"] == mean_interval([2.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0])
+    assert "- ttp vs blind, paired on the same episodes: ID: 2 episodes only ttp" in markdown(report)
+    short = recs[:-1]  # Peel's blind lacks seed 1: not the same episodes
+    with pytest.raises(ValueError, match="task Peel, ttp vs blind, split id: the two policies"):
+        build_report(short, tasks=TASKS, settings={})

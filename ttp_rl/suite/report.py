@@ -26,6 +26,31 @@ __all__ = ["build_report", "write_report", "markdown", "plot"]
 
 EXPERT = "expert"
 BOOTSTRAP_DRAWS = 2000
+#: the paired comparisons the paper's claims rest on: touch vs none, pre-training vs scratch,
+#: and the task's own test (the expert with touch vs zeroed)
+PAIRS = (("ttp", "blind"), ("ttp", "ttp_scratch"), ("expert", "expert_blind"))
+
+
+def _paired(a: Sequence[dict], b: Sequence[dict], score: str, where: str) -> dict:
+    """Two policies on the same episodes (seed order): McNemar's exact test on success, and
+    for a metric score the paired difference A - B with its 95% t interval."""
+    from ttp_rl.envs.compare import mcnemar_exact
+    from ttp_rl.envs.evaluate import mean_interval
+
+    if len(a) != len(b) or any(x.get("seed") != y.get("seed") for x, y in zip(a, b)):
+        raise ValueError(f"{where}: the two policies did not run the same episodes "
+                         f"({len(a)} vs {len(b)}, or other episode seeds)")
+    wa = [bool(r["success"]) for r in a]
+    wb = [bool(r["success"]) for r in b]
+    a_only = sum(x and not y for x, y in zip(wa, wb))
+    b_only = sum(y and not x for x, y in zip(wa, wb))
+    out = {"n": len(a), "a_only": a_only, "b_only": b_only,
+           "success_difference": (sum(wa) - sum(wb)) / len(a),
+           "mcnemar_p": mcnemar_exact(a_only, b_only)}
+    if score != "success":
+        out["score_difference"] = mean_interval([float(x[score]) - float(y[score])
+                                                 for x, y in zip(a, b)])
+    return out
 
 
 def _values(rows: Sequence[dict], score: str, where: str) -> list[float]:
@@ -108,6 +133,17 @@ def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
             "success_rate": _interval([float(bool(r["success"])) for r in episodes], "success"),
             "episodes": episodes,  # every episode's outcome and metrics, seeds in order
         }
+    for name, entry in per_task.items():
+        entry["paired"] = {}
+        for a, b in PAIRS:
+            pol = entry["policies"]
+            if a not in pol or b not in pol:
+                continue
+            entry["paired"][f"{a}_vs_{b}"] = {
+                split: _paired(pol[a]["splits"][split]["episodes"],
+                               pol[b]["splits"][split]["episodes"], entry["score"],
+                               f"task {name}, {a} vs {b}, split {split}")
+                for split in pol[a]["splits"] if split in pol[b]["splits"]}
     categories: dict = {}
     for cat in sorted({t["category"] for t in per_task.values()}):
         members = [n for n, t in per_task.items() if t["category"] == cat]
@@ -158,6 +194,16 @@ def markdown(report: Mapping) -> str:
             steps = ", ".join("-" if x is None else str(x) for x in pol["train_steps"])
             wall = ", ".join(f"{w / 60:.1f} min" for w in pol["wall_s"])
             lines.append(f"| {policy} | {cells[0]} | {cells[1]} | {steps} | {wall} |")
+        for pair, by_split in task.get("paired", {}).items():
+            a, b = pair.split("_vs_")
+            cells = []
+            for split, c in by_split.items():
+                cell = (f"{split.upper()}: {c['a_only']} episodes only {a} solved, {c['b_only']} "
+                        f"only {b} (McNemar p = {c['mcnemar_p']:.3g})")
+                if "score_difference" in c:
+                    cell += f", {score} {a} - {b} = {_fmt(c['score_difference'], score)}"
+                cells.append(cell)
+            lines.append(f"- {a} vs {b}, paired on the same episodes: " + "; ".join(cells))
         lines.append("")
     lines += ["## Per category: task progress", "",
               f"A policy's score divided by {report['progress_normalised_by']}, averaged over the "
