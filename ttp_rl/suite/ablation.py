@@ -12,7 +12,6 @@ the order they show, not as values to match: MPJPE 23.57 full < 24.55 w/o tactil
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -130,15 +129,6 @@ def plot_scaling(report: Mapping, path: str | os.PathLike) -> None:
 
 def write_ablation_report(report: Mapping, out_dir: str | os.PathLike) -> dict[str, Path]:
     """``ablation.json``, ``ablation.md`` and ``ablation.png`` in ``out_dir`` (atomically)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {k: out / f"ablation.{k}" for k in ("json", "md", "png")}
-    for kind, text in (("json", json.dumps(report, indent=2) + "\n"),
-                       ("md", ablation_markdown(report))):
-        tmp = paths[kind].with_suffix(f".{kind}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, paths[kind])
-    tmp = out / "ablation.tmp.png"
-    plot_scaling(report, tmp)
-    os.replace(tmp, paths["png"])
-    return paths
+    from ttp_rl.suite.report import write_files
+
+    return write_files(report, out_dir, stem="ablation", md=ablation_markdown, png=plot_scaling)

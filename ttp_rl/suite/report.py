@@ -22,7 +22,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-__all__ = ["build_report", "write_report", "markdown", "plot"]
+__all__ = ["build_report", "write_report", "write_files", "markdown", "plot"]
 
 EXPERT = "expert"
 BOOTSTRAP_DRAWS = 2000
@@ -253,16 +253,24 @@ def plot(report: Mapping, path: str | os.PathLike) -> None:
     plt.close(fig)
 
 
-def write_report(report: Mapping, out_dir: str | os.PathLike) -> dict[str, Path]:
-    """Write ``report.json``, ``report.md`` and ``report.png`` (each atomically) into ``out_dir``."""
+def write_files(report: Mapping, out_dir: str | os.PathLike, *, stem: str, md, png
+                ) -> dict[str, Path]:
+    """``<stem>.json`` (the report), ``<stem>.md`` (``md(report)``) and ``<stem>.png``
+    (``png(report, path)``) in ``out_dir``, each written atomically (a killed run leaves the
+    previous file or the new one, never half of one)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {k: out / f"report.{k}" for k in ("json", "md", "png")}
-    for kind, text in (("json", json.dumps(report, indent=2) + "\n"), ("md", markdown(report))):
-        tmp = paths[kind].with_suffix(f".{kind}.tmp")
+    paths = {k: out / f"{stem}.{k}" for k in ("json", "md", "png")}
+    for kind, text in (("json", json.dumps(report, indent=2) + "\n"), ("md", md(report))):
+        tmp = out / f"{stem}.tmp.{kind}"
         tmp.write_text(text)
         os.replace(tmp, paths[kind])
-    tmp = out / "report.tmp.png"
-    plot(report, tmp)
+    tmp = out / f"{stem}.tmp.png"
+    png(report, tmp)
     os.replace(tmp, paths["png"])
     return paths
+
+
+def write_report(report: Mapping, out_dir: str | os.PathLike) -> dict[str, Path]:
+    """Write ``report.json``, ``report.md`` and ``report.png`` (each atomically) into ``out_dir``."""
+    return write_files(report, out_dir, stem="report", md=markdown, png=plot)
