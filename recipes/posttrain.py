@@ -56,14 +56,16 @@ DELTA_SLOTS = ("eef_position", "eef_rotation")
 CONSTANT_DIM_SCALE = 1.0e-3
 
 
-def env_kwargs(task: DictConfig, *, rgb: bool, history: int, stride: int) -> dict:
-    """Keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env` for the task."""
+def env_kwargs(task: DictConfig, *, rgb: bool, history: int, stride: int,
+               max_episode_steps: int | None = None) -> dict:
+    """Keyword arguments of :func:`ttp_rl.envs.transforms.make_tactile_env` for the task
+    (``max_episode_steps``: the evaluation's episode length, ``None``: the task's)."""
     env = OmegaConf.to_container(task.env, resolve=True) if task.get("env") else {}
     if rgb:
         env["sensor_configs"] = {"width": int(task.camera_size), "height": int(task.camera_size)}
+    steps = int(task.max_episode_steps if max_episode_steps is None else max_episode_steps)
     return {"obs_mode": "rgb" if rgb else "state", "history_length": history,
-            "history_stride": stride, "max_episode_steps": int(task.max_episode_steps),
-            "env_kwargs": env}
+            "history_stride": stride, "max_episode_steps": steps, "env_kwargs": env}
 
 
 def _expert_kwargs(task: DictConfig) -> dict:
@@ -268,7 +270,8 @@ def run(cfg: DictConfig) -> dict:
     logger = get_logger(cfg.log.backend, logger_name=str(run_dir), experiment_name="logs")
     extra = normalizer_tensors(state_normalizer=norms["state"], action_normalizer=norms["action"])
     # the evaluation env (step 3), also saved with the checkpoint for ttp_rl.envs.evaluate
-    kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride)
+    kwargs = env_kwargs(task, rgb=True, history=d.history, stride=d.stride,
+                        max_episode_steps=e.get("max_episode_steps"))
     # the cameras render only at the policy's queries (the same inputs, much cheaper here)
     kwargs["image_every"] = int(e.replan_interval or d.chunk)
     actor = None if own else actor_state(  # an own robot has no env to act in here
@@ -322,7 +325,8 @@ def run(cfg: DictConfig) -> dict:
     eval_s = time.perf_counter() - t_eval
     expert = None
     if e.expert:
-        state_kwargs = env_kwargs(task, rgb=False, history=d.history, stride=d.stride)
+        state_kwargs = env_kwargs(task, rgb=False, history=d.history, stride=d.stride,
+                                  max_episode_steps=e.get("max_episode_steps"))
         expert = expert_report(spec.name, episodes=n, seed=e.seed, env_kwargs=state_kwargs,
                                expert_kwargs=_expert_kwargs(task), cache_dir=cfg.demos.cache_dir)
     splits = report["splits"]

@@ -17,8 +17,8 @@ Writes ``<out_dir>/report.json`` (every episode's outcome and metrics), ``report
 the task's score with 95% intervals; per category the task progress, normalised by the scripted
 expert on the same episodes: :mod:`ttp_rl.suite.report`) and ``report.png``; the last line
 printed is one JSON object naming them. ``suite.quick=true`` runs every task at a smoke budget
-(1 episode a split, 24-step episodes, 2 training steps, a 2-step pre-training into
-``<out_dir>/pretrain_bc`` when ``init=auto`` finds none there).
+(one demo of the task's length, 2 training steps, 1 evaluation episode a split of 24 steps, a
+2-step pre-training into ``<out_dir>/pretrain_bc`` when ``init=auto`` finds none there).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def budget(cfg: DictConfig) -> tuple[int, list[str]]:
         return int(cfg.episodes), extra
     q = cfg.suite.quick_budget
     return int(q.episodes), [*map(str, q.posttrain),
-                             f"task.max_episode_steps={int(q.max_episode_steps)}", *extra]
+                             f"eval.max_episode_steps={int(q.max_episode_steps)}", *extra]
 
 
 def compose_posttrain(overrides: list[str]) -> DictConfig:
@@ -130,7 +130,8 @@ def run(cfg: DictConfig) -> dict:
         overrides = _cell_overrides(cfg, cell.task, extra, episodes)
         if cell.policy in UNTRAINED:  # only the task's settings shape an expert's episodes
             overrides = [o for o in overrides if o.startswith(("task", "eval.seed=",
-                                                               "eval.episodes_per_split="))]
+                                                               "eval.episodes_per_split=",
+                                                               "eval.max_episode_steps="))]
         s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed), "overrides": overrides}
         if cell.policy in TRAINED:
             s["init"] = init if "{init}" in " ".join(TRAINED[cell.policy]) else "none"
@@ -142,7 +143,8 @@ def run(cfg: DictConfig) -> dict:
             pcfg = compose_posttrain(base)
             spec = get_task(cell.task)
             env_kwargs = posttrain.env_kwargs(pcfg.task, rgb=False, history=pcfg.data.history,
-                                              stride=pcfg.data.stride)
+                                              stride=pcfg.data.stride,
+                                              max_episode_steps=pcfg.eval.max_episode_steps)
             expert_kwargs = posttrain._expert_kwargs(pcfg.task)
             if cell.policy == "expert":  # shared with posttrain.py's cache
                 report = expert_report(spec.name, episodes=episodes, seed=int(cfg.eval_seed),

@@ -70,6 +70,8 @@ eval:
   episodes_per_split: ${task.eval_episodes}
   seed: 1000             # differs from demos.seed: evaluation episodes are unseen
   replan_interval: 8     # re-query the policy every 8 steps of a 24-step chunk
+  max_episode_steps: null  # the evaluation's episode length (null: the task's; the demos always
+                           # run the task's, so that the expert can finish them)
   expert: true           # also evaluate the scripted expert on the same episodes (cached)
 
 log:

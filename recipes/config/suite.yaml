@@ -23,7 +23,7 @@ suite:
   quick: false         # true: every task at a smoke budget (what CI runs), into out_dir
   quick_budget:        # what quick=true changes
     episodes: 1
-    max_episode_steps: 24
+    max_episode_steps: 24    # the evaluation's (eval.max_episode_steps); demos run the task's
     posttrain: [demos.episodes=1, train.steps=2, train.time_budget_s=null, train.batch_size=4,
                 pretrain.steps=2, pretrain.batch_size=4, eval.replan_interval=12]
 

@@ -51,9 +51,15 @@ def test_progress_is_the_score_over_the_experts_averaged_over_the_category():
     prog = report["categories"]["fine-grained"]["policies"]["ttp"]["id"]
     # Pick: 0.5 / 1.0; Peel: 4.0 / 33.0; the category's mean of the two
     assert prog["mean"] == pytest.approx((0.5 + 4.0 / 33.0) / 2)
-    assert prog["low"] < prog["mean"] < prog["high"] and prog["tasks"] == 2
+    assert prog["low"] < prog["mean"] < prog["high"] and prog["tasks"] == ["Pick", "Peel"]
     expert = report["categories"]["fine-grained"]["policies"]["expert"]["id"]
     assert expert["mean"] == pytest.approx(1.0)
+    # an expert that scored 0 cannot normalise: its task is left out and named so
+    zero = [_record("Peel", "expert", None, [0] * 4, cm=[0.0] * 4) if r["task"] == "Peel"
+            and r["policy"] == "expert" else r for r in _records()]
+    left = build_report(zero, tasks=TASKS, settings={})["categories"]["fine-grained"]
+    assert left["policies"]["ttp"]["id"]["tasks"] == ["Pick"]
+    assert left["policies"]["ttp"]["id"]["mean"] == pytest.approx(0.5)
     # without the expert there is nothing to normalise by: no progress, not a made-up one
     alone = build_report([r for r in _records() if r["policy"] != "expert"], tasks=TASKS,
                          settings={})
@@ -73,7 +79,8 @@ def test_the_three_files(tmp_path):
     md = paths["md"].read_text()
     assert "### Peel (fine-grained; peeled_cm, 95% Student-t)" in md
     assert "| ttp | 50% (22-78) | 50% (22-78) | 300, 300 | 1.0 min, 1.0 min |" in md
-    assert "| fine-grained | ttp |" in md and md == markdown(report)
+    assert "| fine-grained | ttp | 31% (12-50) | 31% (12-50) | 2 of 2: Pick, Peel |" in md
+    assert md == markdown(report)
     assert paths["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and paths["png"].stat().st_size > 5000
 
 

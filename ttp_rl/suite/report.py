@@ -71,11 +71,13 @@ def _interval(values: Sequence[float], score: str) -> dict:
     return mean_interval(values)
 
 
-def _progress(pairs: Sequence[tuple[list[float], list[float]]], seed: int = 0) -> dict | None:
-    """Mean over tasks of policy mean / expert mean, with a percentile bootstrap interval."""
+def _progress(pairs: Mapping[str, tuple[list[float], list[float]]], seed: int = 0) -> dict | None:
+    """Mean over tasks of policy mean / expert mean, with a percentile bootstrap interval; a
+    task whose expert scored 0 cannot normalise and is left out (``tasks`` names those used)."""
     import numpy as np
 
-    pairs = [(np.asarray(p), np.asarray(e)) for p, e in pairs if e and sum(e) > 0]
+    used = [name for name, (_, e) in pairs.items() if e and sum(e) > 0]
+    pairs = [(np.asarray(pairs[n][0]), np.asarray(pairs[n][1])) for n in used]
     if not pairs:
         return None
     point = float(np.mean([p.mean() / e.mean() for p, e in pairs]))
@@ -87,7 +89,7 @@ def _progress(pairs: Sequence[tuple[list[float], list[float]]], seed: int = 0) -
         draws += np.divide(pm, em, out=np.zeros_like(pm), where=em > 0)
     draws /= len(pairs)
     low, high = np.quantile(draws, [0.025, 0.975])
-    return {"mean": point, "low": float(low), "high": float(high), "tasks": len(pairs)}
+    return {"mean": point, "low": float(low), "high": float(high), "tasks": used}
 
 
 def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
@@ -152,13 +154,13 @@ def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
         for policy in policies:
             by_split = {}
             for split in ("id", "ood"):
-                pairs = []
+                pairs = {}
                 for n in members:
                     pol = per_task[n]["policies"]
                     if (policy in pol and EXPERT in pol and split in pol[policy]["splits"]
                             and split in pol[EXPERT]["splits"]):
-                        pairs.append((pol[policy]["splits"][split]["values"],
-                                      pol[EXPERT]["splits"][split]["values"]))
+                        pairs[n] = (pol[policy]["splits"][split]["values"],
+                                    pol[EXPERT]["splits"][split]["values"])
                 by_split[split] = _progress(pairs)
             categories[cat]["policies"][policy] = by_split
     return {"settings": dict(settings), "tasks": per_task, "categories": categories,
@@ -208,12 +210,14 @@ def markdown(report: Mapping) -> str:
     lines += ["## Per category: task progress", "",
               f"A policy's score divided by {report['progress_normalised_by']}, averaged over the "
               "category's tasks; 95% percentile bootstrap over episodes.", "",
-              "| category | policy | ID | OOD | tasks |", "|---|---|---|---|---|"]
+              "A task whose expert scored 0 on a split cannot normalise it and is left out.", "",
+              "| category | policy | ID | OOD | tasks (ID) |", "|---|---|---|---|---|"]
     for cat, body in report["categories"].items():
         for policy, by_split in body["policies"].items():
             cells = [_fmt(by_split[sp], "success") for sp in ("id", "ood")]
+            used = (by_split["id"] or {}).get("tasks", [])
             lines.append(f"| {cat} | {policy} | {cells[0]} | {cells[1]} | "
-                         f"{', '.join(body['tasks'])} |")
+                         f"{len(used)} of {len(body['tasks'])}: {', '.join(used) or '-'} |")
     return "\n".join(lines) + "\n"
 
 
