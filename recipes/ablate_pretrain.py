@@ -63,7 +63,9 @@ def cell_overrides(cfg: DictConfig, variant: str, fraction: float) -> list[str]:
         extra = [*map(str, cfg.ablate.quick_budget.pretrain), *extra]
     out = [f"model.mpg={str(mpg).lower()}", f"model.tactile_expert={str(tac).lower()}",
            f"data.fraction={fraction}", f"data.test_fraction={float(cfg.test_fraction)}",
-           f"train.steps={steps}", "train.time_budget_s=null", f"train.checkpoint_every={steps}",
+           # a checkpoint every 100 steps: a killed cell loses at most 100 steps (resume=true)
+           f"train.steps={steps}", "train.time_budget_s=null",
+           f"train.checkpoint_every={min(100, steps)}",
            f"eval.batches={int(cfg.validation_batches)}", "resume=true", *extra]
     if cfg.threads:
         out.append(f"threads={int(cfg.threads)}")
