@@ -101,7 +101,8 @@ def run(cfg: DictConfig) -> dict:
                 "final_val": m["final"], "steps": m["steps"], "test_samples": m["test_samples"],
                 "train_samples": m["train_samples"], "run_dir": str(folder / "run")}
 
-    records = run_cells(cells, store=CellStore(cfg.out_dir), compute=compute, settings=settings)
+    records = run_cells(cells, store=CellStore(cfg.out_dir), compute=compute, settings=settings,
+                        desc="ablations")
     report = build_ablation_report(records, settings={
         "variants": list(cfg.variants), "fractions": [float(f) for f in cfg.fractions],
         "seeds": [int(s) for s in cfg.seeds], "test_fraction": float(cfg.test_fraction),

@@ -126,7 +126,7 @@ class CellStore:
 
 def run_cells(cells: Iterable[Cell], *, store: CellStore,
               compute: Callable[[Cell, Path], Mapping], settings: Callable[[Cell], Mapping],
-              progress_mode: str | None = None) -> list[dict]:
+              progress_mode: str | None = None, desc: str = "suite") -> list[dict]:
     """Every cell's record, computing (``compute(cell, folder)`` -> a JSON-able result) only the
     cells ``store`` has not finished; a progress bar counts cells and estimates the time left
     from the cells computed in this run."""
@@ -137,7 +137,7 @@ def run_cells(cells: Iterable[Cell], *, store: CellStore,
     if cached:
         log.info("%d of %d cells already finished in %s: not recomputed", len(cached), len(cells),
                  store.root)
-    bar = Progress("suite", total=len(cells), initial=len(cached), unit="cell",
+    bar = Progress(desc, total=len(cells), initial=len(cached), unit="cell",
                    mode=progress_mode)
     try:
         for cell in cells:
