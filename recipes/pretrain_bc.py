@@ -224,19 +224,21 @@ def run(cfg: DictConfig) -> dict:
         log.info("validation: no %s episode among the validation episodes; the human-hand "
                  "metrics are not computed (training only)", HUMAN_EMBODIMENT)
 
-    def evaluate(step: int) -> dict:
-        if not human:
-            return {}
+    def score(loader, *, max_batches, progress: str) -> dict:
         torch.manual_seed(cfg.eval.seed)  # under fork_rng: the same noise at every evaluation
         # sampling in training's precision (bf16 2x faster on AMX; the scores agree to 3 digits)
         with precision.autocast():
-            metrics = evaluate_pretraining(policy=policy, batches=val_loader,
-                                           state_normalizer=norms["state"],
-                                           action_normalizer=norms["action"], hands=hands,
-                                           max_batches=sized.eval_batches or cfg.eval.batches,
-                                           delta_actions=d.delta_actions,
-                                           num_samples=cfg.eval.num_samples,
-                                           progress=f"validation at step {step}")
+            return evaluate_pretraining(policy=policy, batches=loader,
+                                        state_normalizer=norms["state"],
+                                        action_normalizer=norms["action"], hands=hands,
+                                        max_batches=max_batches, delta_actions=d.delta_actions,
+                                        num_samples=cfg.eval.num_samples, progress=progress)
+
+    def evaluate(step: int) -> dict:
+        if not human:
+            return {}
+        metrics = score(val_loader, max_batches=sized.eval_batches or cfg.eval.batches,
+                        progress=f"validation at step {step}")
         if rerun_log is not None:  # the first validation batch's predictions, on the hands
             from ttp_rl import keys
             from ttp_rl.spaces.delta import delta_dims
@@ -306,16 +308,9 @@ def run(cfg: DictConfig) -> dict:
         return {}
     test = None
     if test_ds is not None and human:  # the final model on the held-out test episodes
-        torch.manual_seed(cfg.eval.seed)
-        test_loader = make_dataloader(test_ds, batch_size=cfg.eval.batch_size, shuffle=False,
-                                      num_workers=0)
-        with precision.autocast():
-            test = evaluate_pretraining(policy=policy, batches=test_loader,
-                                        state_normalizer=norms["state"],
-                                        action_normalizer=norms["action"], hands=hands,
-                                        max_batches=cfg.eval.test_batches,
-                                        delta_actions=d.delta_actions,
-                                        num_samples=cfg.eval.num_samples, progress="test")
+        test = score(make_dataloader(test_ds, batch_size=cfg.eval.batch_size, shuffle=False,
+                                     num_workers=0),
+                     max_batches=cfg.eval.test_batches, progress="test")
     evals = {e["step"]: e for e in result.evals}
     initial = {k: v for k, v in evals.get(0, {}).items() if k != "step"}
     final = {k: v for k, v in evals.get(sized.steps, {}).items() if k != "step"}

@@ -42,16 +42,6 @@ def _press(env, *, depth: float, speed: float, steps: int = 14, seed: int = 100)
             speeds.append(u.blade_speed)
     return np.array(forces), np.array(speeds), int(u.skin.removed.sum()), u
 
-@pytest.fixture(scope="module")
-def gym_env():
-    import gymnasium as gym
-
-    from ttp_rl.envs.tasks import task_module
-
-    task_module(ID)
-    env = gym.make(ID, obs_mode="state", control_mode="pd_ee_pose", max_episode_steps=500)
-    yield env
-    env.close()
 
 def test_a_patch_peels_in_band_and_fast_and_not_below(gym_env):
     low, high = gym_env.unwrapped.force_band

@@ -64,18 +64,6 @@ def _press(env, *, depth: float, speed: float, steps: int = 14, seed: int = 100)
     return np.array(forces), np.array(speeds), np.array(counts), free, int(u.skin.removed.sum()), u
 
 
-@pytest.fixture(scope="module")
-def gym_env():
-    import gymnasium as gym
-
-    from ttp_rl.envs.tasks import task_module
-
-    task_module(ID)
-    env = gym.make(ID, obs_mode="state", control_mode="pd_ee_pose", max_episode_steps=500)
-    yield env
-    env.close()
-
-
 def test_a_patch_peels_in_band_and_fast_and_not_below_or_above(gym_env):
     low, high = gym_env.unwrapped.force_band
     # in band and fast: patches come off, each a "removed" event, at forces within the band

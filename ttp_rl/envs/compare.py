@@ -23,7 +23,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["mcnemar_exact", "compare_reports", "main"]
+__all__ = ["mcnemar_exact", "compare_reports", "compare_episodes", "numeric_entries", "main"]
 
 
 def mcnemar_exact(a_only: int, b_only: int) -> float:
@@ -58,29 +58,45 @@ def compare_reports(a: dict, b: dict) -> dict:
         if "per_episode" not in sa or "per_episode" not in sb:
             raise ValueError(f"split {split!r}: a report has no 'per_episode' outcomes (write "
                              f"the full report: evaluate --out, or posttrain's eval_policy.json)")
-        ra = [bool(r["success"]) for r in sa["per_episode"]]
-        rb = [bool(r["success"]) for r in sb["per_episode"]]
-        if len(ra) != len(rb):
-            raise ValueError(f"split {split!r}: {len(ra)} vs {len(rb)} episodes")
-        for i, (ea, eb) in enumerate(zip(sa["per_episode"], sb["per_episode"])):
-            if "seed" in ea and "seed" in eb and ea["seed"] != eb["seed"]:
-                raise ValueError(f"split {split!r}, episode {i}: seeds {ea['seed']!r} vs "
-                                 f"{eb['seed']!r} (not the same episodes)")
-        a_only = sum(x and not y for x, y in zip(ra, rb))
-        b_only = sum(y and not x for x, y in zip(ra, rb))
-        n = len(ra)
-        out["splits"][split] = {
-            "env_id": sa["env_id"], "n": n, "a_successes": sum(ra), "b_successes": sum(rb),
-            "a_only": a_only, "b_only": b_only, "difference": (sum(ra) - sum(rb)) / n,
-            "mcnemar_p": mcnemar_exact(a_only, b_only),
-            "metrics": _paired_metrics(sa["per_episode"], sb["per_episode"]),
-        }
+        out["splits"][split] = {"env_id": sa["env_id"],
+                                **compare_episodes(sa["per_episode"], sb["per_episode"],
+                                                   where=f"split {split!r}")}
     return out
+
+
+def compare_episodes(rows_a: Sequence[dict], rows_b: Sequence[dict], *, where: str) -> dict:
+    """Two policies' per-episode rows of the same episodes, in order: both success counts, the
+    discordant pairs, the difference in success rate, McNemar's exact p-value and the paired
+    ``metrics`` (``ValueError`` starting with ``where`` when the rows are not the same episodes)."""
+    if len(rows_a) != len(rows_b):
+        raise ValueError(f"{where}: {len(rows_a)} vs {len(rows_b)} episodes")
+    for i, (ea, eb) in enumerate(zip(rows_a, rows_b)):
+        if "seed" in ea and "seed" in eb and ea["seed"] != eb["seed"]:
+            raise ValueError(f"{where}, episode {i}: seeds {ea['seed']!r} vs {eb['seed']!r} "
+                             f"(not the same episodes)")
+    ra = [bool(r["success"]) for r in rows_a]
+    rb = [bool(r["success"]) for r in rows_b]
+    a_only = sum(x and not y for x, y in zip(ra, rb))
+    b_only = sum(y and not x for x, y in zip(ra, rb))
+    return {"n": len(ra), "a_successes": sum(ra), "b_successes": sum(rb), "a_only": a_only,
+            "b_only": b_only, "difference": (sum(ra) - sum(rb)) / len(ra),
+            "mcnemar_p": mcnemar_exact(a_only, b_only),
+            "metrics": _paired_metrics(rows_a, rows_b)}
 
 
 #: per-episode entries that are bookkeeping, not a task's metric
 _NOT_METRICS = frozenset({"traj_id", "seed", "steps", "success", "physics_unstable",
                           "action_clip_count"})
+
+
+def numeric_entries(rows: Sequence[dict], *, exclude=frozenset()) -> list[str]:
+    """The entries every row has with a number (not a bool) in every row, sorted, less
+    ``exclude``: the metrics a set of per-episode rows can be summarised or paired on."""
+    if not rows:
+        return []
+    names = set.intersection(*(set(r) for r in rows)) - set(exclude)
+    return sorted(n for n in names if all(
+        isinstance(r[n], (int, float)) and not isinstance(r[n], bool) for r in rows))
 
 
 def _paired_metrics(rows_a: Sequence[dict], rows_b: Sequence[dict]) -> dict:
@@ -89,13 +105,10 @@ def _paired_metrics(rows_a: Sequence[dict], rows_b: Sequence[dict]) -> dict:
     95% Student-t interval)."""
     from ttp_rl.envs.evaluate import mean_interval
 
-    names = set.intersection(*(set(r) for r in (*rows_a, *rows_b))) - _NOT_METRICS
     out = {}
-    for name in sorted(names):
+    for name in numeric_entries([*rows_a, *rows_b], exclude=_NOT_METRICS):
         a = [r[name] for r in rows_a]
         b = [r[name] for r in rows_b]
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in a + b):
-            continue
         out[name] = {"a_mean": sum(a) / len(a), "b_mean": sum(b) / len(b),
                      "difference": mean_interval([x - y for x, y in zip(a, b)])}
     return out

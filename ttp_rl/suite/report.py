@@ -22,7 +22,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-__all__ = ["build_report", "write_report", "write_files", "markdown", "plot"]
+__all__ = ["build_report", "write_report", "write_files", "markdown", "plot", "format_score"]
 
 EXPERT = "expert"
 BOOTSTRAP_DRAWS = 2000
@@ -33,23 +33,19 @@ PAIRS = (("ttp", "blind"), ("ttp", "ttp_scratch"), ("expert", "expert_blind"))
 
 def _paired(a: Sequence[dict], b: Sequence[dict], score: str, where: str) -> dict:
     """Two policies on the same episodes (seed order): McNemar's exact test on success, and
-    for a metric score the paired difference A - B with its 95% t interval."""
-    from ttp_rl.envs.compare import mcnemar_exact
-    from ttp_rl.envs.evaluate import mean_interval
+    for a metric score the paired difference A - B with its 95% t interval
+    (:func:`ttp_rl.envs.compare.compare_episodes`)."""
+    from ttp_rl.envs.compare import compare_episodes
 
-    if len(a) != len(b) or any(x.get("seed") != y.get("seed") for x, y in zip(a, b)):
-        raise ValueError(f"{where}: the two policies did not run the same episodes "
-                         f"({len(a)} vs {len(b)}, or other episode seeds)")
-    wa = [bool(r["success"]) for r in a]
-    wb = [bool(r["success"]) for r in b]
-    a_only = sum(x and not y for x, y in zip(wa, wb))
-    b_only = sum(y and not x for x, y in zip(wa, wb))
-    out = {"n": len(a), "a_only": a_only, "b_only": b_only,
-           "success_difference": (sum(wa) - sum(wb)) / len(a),
-           "mcnemar_p": mcnemar_exact(a_only, b_only)}
+    try:
+        c = compare_episodes(a, b, where=where)
+    except ValueError as err:
+        raise ValueError(f"{where}: the two policies did not run the same episodes ({err})") \
+            from None
+    out = {"n": c["n"], "a_only": c["a_only"], "b_only": c["b_only"],
+           "success_difference": c["difference"], "mcnemar_p": c["mcnemar_p"]}
     if score != "success":
-        out["score_difference"] = mean_interval([float(x[score]) - float(y[score])
-                                                 for x, y in zip(a, b)])
+        out["score_difference"] = c["metrics"][score]["difference"]
     return out
 
 
@@ -104,6 +100,7 @@ def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
         tasks: task name -> ``{"category", "score", "paper_task"}``.
         settings: the suite's settings (recorded as they are).
     """
+    from ttp_rl.envs.compare import numeric_entries
     from ttp_rl.envs.evaluate import mean_interval
 
     per_task: dict = {}
@@ -124,12 +121,8 @@ def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
     for (task, policy, split), episodes in rows.items():
         score = per_task[task]["score"]
         values = _values(episodes, score, f"task {task}, policy {policy}, split {split}")
-        metrics = {}
-        for name in sorted(set.intersection(*(set(r) for r in episodes))):
-            v = [r[name] for r in episodes]
-            if name not in ("traj_id", "seed", "success") and all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-                metrics[name] = mean_interval([float(x) for x in v])
+        metrics = {name: mean_interval([float(r[name]) for r in episodes])
+                   for name in numeric_entries(episodes, exclude=("traj_id", "seed"))}
         per_task[task]["policies"][policy]["splits"][split] = {
             "score": _interval(values, score), "values": values, "metrics": metrics,
             "success_rate": _interval([float(bool(r["success"])) for r in episodes], "success"),
@@ -167,7 +160,8 @@ def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
             "progress_normalised_by": "the scripted expert's score on the same episodes"}
 
 
-def _fmt(iv: Mapping | None, score: str) -> str:
+def format_score(iv: Mapping | None, score: str) -> str:
+    """A score with its interval: a rate in % for success, else 2 decimals (``-``: none)."""
     if iv is None:
         return "-"
     if score == "success":
@@ -192,7 +186,7 @@ def markdown(report: Mapping) -> str:
         lines += [f"### {name} ({task['category']}; {what})", "",
                   "| policy | ID | OOD | training steps | wall time per cell |", "|---|---|---|---|---|"]
         for policy, pol in task["policies"].items():
-            cells = [_fmt(pol["splits"].get(sp, {}).get("score"), score) for sp in ("id", "ood")]
+            cells = [format_score(pol["splits"].get(sp, {}).get("score"), score) for sp in ("id", "ood")]
             steps = ", ".join("-" if x is None else str(x) for x in pol["train_steps"])
             wall = ", ".join(f"{w / 60:.1f} min" for w in pol["wall_s"])
             lines.append(f"| {policy} | {cells[0]} | {cells[1]} | {steps} | {wall} |")
@@ -203,7 +197,7 @@ def markdown(report: Mapping) -> str:
                 cell = (f"{split.upper()}: {c['a_only']} episodes only {a} solved, {c['b_only']} "
                         f"only {b} (McNemar p = {c['mcnemar_p']:.3g})")
                 if "score_difference" in c:
-                    cell += f", {score} {a} - {b} = {_fmt(c['score_difference'], score)}"
+                    cell += f", {score} {a} - {b} = {format_score(c['score_difference'], score)}"
                 cells.append(cell)
             lines.append(f"- {a} vs {b}, paired on the same episodes: " + "; ".join(cells))
         lines.append("")
@@ -214,7 +208,7 @@ def markdown(report: Mapping) -> str:
               "| category | policy | ID | OOD | tasks (ID) |", "|---|---|---|---|---|"]
     for cat, body in report["categories"].items():
         for policy, by_split in body["policies"].items():
-            cells = [_fmt(by_split[sp], "success") for sp in ("id", "ood")]
+            cells = [format_score(by_split[sp], "success") for sp in ("id", "ood")]
             used = (by_split["id"] or {}).get("tasks", [])
             lines.append(f"| {cat} | {policy} | {cells[0]} | {cells[1]} | "
                          f"{len(used)} of {len(body['tasks'])}: {', '.join(used) or '-'} |")
