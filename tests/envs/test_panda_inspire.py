@@ -180,6 +180,47 @@ def test_fingers_close_and_open_while_the_tcp_holds(ee_env):
 
 
 @pytest.mark.sim
+def test_hand_target_moves_at_most_max_delta_a_step(ee_env):
+    """A full close commanded at once is reached in steps of ``hand_max_delta``, not dropped."""
+    from ttp_rl.envs.robots.panda_inspire import (
+        HAND_DRIVEN_JOINTS,
+        HAND_JOINT_LIMITS,
+        PandaInspireRight,
+    )
+
+    ee_env.reset(seed=0)
+    agent = ee_env.unwrapped.agent
+    hand = agent.controller.controllers["hand"]
+    step = PandaInspireRight.hand_max_delta
+    assert hand.config.max_delta == step == 0.05
+    hold = _tcp_action(agent)  # [1, 6]
+    closed = torch.tensor([HAND_JOINT_LIMITS[j][0] for j in HAND_DRIVEN_JOINTS])  # [6]
+    prev = hand._target_qpos.clone()  # [1, 6], the rest qpos after reset
+    np.testing.assert_allclose(prev[0].numpy(), 0.0, atol=1e-4)
+    n = int(np.ceil(float(-closed.min()) / step))  # 27 steps for the 1.34 rad MCPs
+    for k in range(n + 3):
+        ee_env.step(torch.cat([hold, closed[None]], -1))
+        target = hand._target_qpos.clone()
+        moved = (target - prev).abs()
+        assert float(moved.max()) <= step + 1e-6, f"step {k}: the target jumped {moved}"
+        if k == 0:  # every joint still short of its goal moved by exactly one step
+            np.testing.assert_allclose(moved[0].numpy(), step, atol=1e-6)
+        prev = target
+    np.testing.assert_allclose(prev[0].numpy(), closed.numpy(), atol=1e-6)  # the goal reached
+    assert torch.isfinite(agent.robot.get_qpos()).all()
+
+
+@pytest.mark.sim
+def test_rate_limited_config_refuses_bad_steps():
+    from ttp_rl.envs.robots.rate_limited import RateLimitedJointPosControllerConfig
+
+    with pytest.raises(ValueError, match="max_delta=0"):
+        RateLimitedJointPosControllerConfig(["j"], None, None, 1.0, 1.0, max_delta=0.0)
+    with pytest.raises(ValueError, match="use_delta"):
+        RateLimitedJointPosControllerConfig(["j"], None, None, 1.0, 1.0, use_delta=True)
+
+
+@pytest.mark.sim
 def test_ee_pose_moves_the_tcp(ee_env):
     ee_env.reset(seed=0)
     agent = ee_env.unwrapped.agent

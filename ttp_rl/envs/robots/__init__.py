@@ -3,6 +3,8 @@
 - :mod:`ttp_rl.envs.robots.panda_inspire`: ManiSkill's panda arm with the Inspire RH56DFX right
   hand at its flange (agent uid ``"panda_inspire_right"``), the URDF composed at import from the
   two bundled ManiSkill URDFs;
+- :mod:`ttp_rl.envs.robots.rate_limited`: the hand's joint-position controller, its target's
+  change per control step limited (the mimic tendons diverge under large jumps);
 - :mod:`ttp_rl.envs.robots.inspire_arrays`: where the Inspire RH56DFTP's 17 piezoresistive
   arrays sit on that hand's links (:class:`~ttp_rl.envs.pads.TactilePadConfig`, plain data).
 

@@ -50,7 +50,9 @@ reset at qpos 0, so the ``rest`` keyframe starts the mimic joints at the offsets
 
 **Controllers** (the dict order is the action layout; arm first, then the 6 hand joints in
 :data:`HAND_DRIVEN_JOINTS` order: thumb CMC yaw, thumb CMC pitch, index, middle, ring, pinky
-MCP; hand targets are absolute joint positions in rad, unnormalised):
+MCP; hand targets are absolute joint positions in rad, unnormalised, each control step's held
+target moving at most ``hand_max_delta`` = 0.05 rad toward the command
+(:mod:`ttp_rl.envs.robots.rate_limited`: larger jumps make the mimic tendons diverge)):
 
 - ``pd_ee_pose``: ``[12]`` = the tcp's absolute target pose in the robot root frame
   (``panda_link0``): position (m, 3) and intrinsic XYZ Euler angles (rad, 3;
@@ -299,6 +301,8 @@ from mani_skill.agents.controllers import (  # noqa: E402
 from mani_skill.agents.registration import register_agent  # noqa: E402
 from mani_skill.utils import sapien_utils  # noqa: E402
 
+from ttp_rl.envs.robots.rate_limited import RateLimitedJointPosControllerConfig  # noqa: E402
+
 #: The articulation's active joints in SAPIEN's order (checked when the agent loads): the
 #: ``rest`` keyframe's qpos is laid out in it.
 ACTIVE_JOINTS: tuple[str, ...] = (
@@ -341,6 +345,8 @@ class PandaInspireRight(BaseAgent):
     ee_link_name = TCP_LINK
     arm_stiffness, arm_damping, arm_force_limit = 1e3, 1e2, 100
     hand_stiffness, hand_damping, hand_force_limit = 1e3, 1e2, 20
+    #: the most a hand joint's target moves per control step (rad; rate_limited's docstring)
+    hand_max_delta = 0.05
 
     @property
     def _controller_configs(self):
@@ -354,9 +360,10 @@ class PandaInspireRight(BaseAgent):
             force_limit=self.arm_force_limit, ee_link=self.ee_link_name, urdf_path=self.urdf_path,
             use_delta=False, normalize_action=False,
         )  # fmt: skip
-        hand = PDJointPosControllerConfig(
+        hand = RateLimitedJointPosControllerConfig(
             self.hand_joint_names, lower=None, upper=None, stiffness=self.hand_stiffness,
             damping=self.hand_damping, force_limit=self.hand_force_limit, normalize_action=False,
+            max_delta=self.hand_max_delta,
         )  # fmt: skip
         # NOTE: ManiSkill's Inspire agents need this damping for PhysX to simulate the tendons
         passive = PassiveControllerConfig(list(HAND_MIMIC_JOINTS), damping=0.001, force_limit=20)

@@ -57,6 +57,7 @@ PEELING_INSPIRE = TaskSpec(
     expert="ttp_rl.envs.experts.peeling_inspire:PeelingInspireExpert",
     category="contact-rich & fragile",
     paper_task="Peeling (Inspire)",
+    revision=2,  # 2: the hand's target rate-limited (robots.rate_limited; 1: unlimited)
 )
 _STEEL, _GRIP = (0.75, 0.75, 0.78, 1.0), (0.15, 0.35, 0.2, 1.0)
 

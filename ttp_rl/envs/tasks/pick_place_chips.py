@@ -46,6 +46,7 @@ PICK_PLACE_CHIPS = TaskSpec(
     expert="ttp_rl.envs.experts.pick_place_chips:PickPlaceChipsExpert",
     category="contact-rich & fragile",
     paper_task="PickPlaceChips",
+    revision=2,  # 2: the hand's target rate-limited (robots.rate_limited; 1: unlimited)
 )
 #: the rack's nominal centre (x, y) on the table (world; the robot base is at x = -0.615)
 RACK_XY = (0.04, 0.0)

@@ -42,6 +42,7 @@ SOFT_HARD = TaskSpec(
     expert="ttp_rl.envs.experts.soft_hard:SoftHardExpert",
     category="vision defect",
     paper_task="SoftHard",
+    revision=2,  # 2: the hand's target rate-limited (robots.rate_limited; 1: unlimited)
 )
 #: the boxes' centres relative to the object's start (x, y) (m): the soft box 20 cm in front
 #: of it (away from the robot), the hard box 20 cm to its right (-y); both are squares of

@@ -46,6 +46,7 @@ VASE_WIPING = TaskSpec(
     expert="ttp_rl.envs.experts.vase_wiping:VaseWipingExpert",
     category="contact-rich & fragile",
     paper_task="VaseWiping",
+    revision=2,  # 2: the hand's target rate-limited (robots.rate_limited; 1: unlimited)
 )
 #: the nominal scene (world frame; the robot base at x = -0.615): the lying vase's axis (along y)
 #: at (x, z = radius), its nominal radius and length, the marks' positions along the axis (y, m)
