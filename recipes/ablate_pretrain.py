@@ -17,6 +17,7 @@ recomputed; a cell of other settings is refused, naming both.
 Writes ``<out_dir>/ablation.json``, ``ablation.md`` (the variants' and the data scaling's tables:
 MPJPE, PA-MPJPE, MPJAE, PA-MPJAE, the touch error, mean over seeds with a 95% t interval) and
 ``ablation.png`` (error vs data fraction); the last line printed is one JSON object naming them.
+``ablate.report_only=true`` writes them from the cells finished so far, computing none.
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def run(cfg: DictConfig) -> dict:
     from hydra import compose
 
     from ttp_rl.suite.ablation import build_ablation_report, write_ablation_report
-    from ttp_rl.suite.cells import CellStore, run_cells
+    from ttp_rl.suite.cells import CellStore, completeness, finished_records, run_cells
     from ttp_rl.train.precision import cpu_info
 
     if not 0.0 < float(cfg.test_fraction) < 1.0:
@@ -101,14 +102,19 @@ def run(cfg: DictConfig) -> dict:
                 "final_val": m["final"], "steps": m["steps"], "test_samples": m["test_samples"],
                 "train_samples": m["train_samples"], "run_dir": str(folder / "run")}
 
-    records = run_cells(cells, store=CellStore(cfg.out_dir), compute=compute, settings=settings,
-                        desc="ablations")
+    store = CellStore(cfg.out_dir)
+    if cfg.ablate.report_only:  # the work so far: the finished cells, nothing computed
+        records, missing = finished_records(cells, store=store, settings=settings)
+    else:
+        records = run_cells(cells, store=store, compute=compute, settings=settings,
+                            desc="ablations")
+        missing = []
     report = build_ablation_report(records, settings={
         "variants": list(cfg.variants), "fractions": [float(f) for f in cfg.fractions],
         "seeds": [int(s) for s in cfg.seeds], "test_fraction": float(cfg.test_fraction),
         "steps": int(cfg.ablate.quick_budget.steps if cfg.ablate.quick else cfg.steps),
         "quick": bool(cfg.ablate.quick), "pretrain": [str(o) for o in cfg.pretrain],
-        "machine": cpu_info()})
+        "cells": completeness(cells, missing), "machine": cpu_info()})
     paths = write_ablation_report(report, cfg.out_dir)
     sys.stdout.write(json.dumps({k: str(v) for k, v in paths.items()}) + "\n")
     return report

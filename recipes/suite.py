@@ -16,7 +16,8 @@ is resolved once, before any cell, and every trained cell starts from that check
 Writes ``<out_dir>/report.json`` (every episode's outcome and metrics), ``report.md`` (per task
 the task's score with 95% intervals; per category the task progress, normalised by the scripted
 expert on the same episodes: :mod:`ttp_rl.suite.report`) and ``report.png``; the last line
-printed is one JSON object naming them. ``suite.quick=true`` runs every task at a smoke budget
+printed is one JSON object naming them. ``suite.report_only=true`` writes them from the cells
+finished so far, computing none, and says which are missing. ``suite.quick=true`` runs every task at a smoke budget
 (one demo of the task's length, 2 training steps, 1 evaluation episode a split of 24 steps, a
 2-step pre-training into ``<out_dir>/pretrain_bc`` when ``init=auto`` finds none there).
 """
@@ -94,6 +95,9 @@ def resolve_suite_init(cfg: DictConfig, task: str, extra: list[str], episodes: i
         path = json.loads(recorded.read_text())["checkpoint"]
         log.info("init=auto: this suite's checkpoint, %s (recorded in %s)", path, recorded)
         return path
+    if str(cfg.init) == "auto" and cfg.suite.report_only:
+        raise SystemExit(f"suite.report_only=true: {recorded} does not exist, so no cell of this "
+                         f"suite has run yet (its first act is to record init=auto's checkpoint)")
     overrides = [*_cell_overrides(cfg, task, extra, episodes), f"init={cfg.init}"]
     if cfg.suite.quick:  # a smoke run pre-trains (or finds its pre-training) in its own folder
         overrides.append(f"pretrain.search_dir={Path(cfg.out_dir) / 'pretrain_bc'}")
@@ -112,7 +116,14 @@ def run(cfg: DictConfig) -> dict:
     from ttp_rl.envs.demo_cache import expert_report
     from ttp_rl.envs.evaluate import TouchZeroed, evaluate_policy
     from ttp_rl.envs.tasks import get_task
-    from ttp_rl.suite.cells import UNTRAINED, CellStore, make_cells, run_cells
+    from ttp_rl.suite.cells import (
+        UNTRAINED,
+        CellStore,
+        completeness,
+        finished_records,
+        make_cells,
+        run_cells,
+    )
     from ttp_rl.suite.report import build_report, write_report
     from ttp_rl.train.precision import cpu_info
 
@@ -168,14 +179,18 @@ def run(cfg: DictConfig) -> dict:
         return {"report": report, "train": m["train"], "init": m["init"],
                 "run_dir": str(folder / "run"), "posttrain_wall_s": m["wall_s"]}
 
-    records = run_cells(cells, store=CellStore(out), compute=compute, settings=settings)
+    store = CellStore(out)
+    if cfg.suite.report_only:  # the work so far: the finished cells, nothing computed
+        records, missing = finished_records(cells, store=store, settings=settings)
+    else:
+        records, missing = run_cells(cells, store=store, compute=compute, settings=settings), []
     meta = {name: {"category": get_task(name).category, "score": get_task(name).score,
                    "paper_task": get_task(name).paper_task} for name in tasks}
     report = build_report(records, tasks=meta, settings={
         "tasks": tasks, "policies": list(cfg.policies), "seeds": [int(s) for s in cfg.seeds],
         "episodes": episodes, "eval_seed": int(cfg.eval_seed), "init": init,
         "quick": bool(cfg.suite.quick), "posttrain": extra,
-        "machine": cpu_info()})
+        "cells": completeness(cells, missing), "machine": cpu_info()})
     paths = write_report(report, out)
     sys.stdout.write(json.dumps({k: str(v) for k, v in paths.items()}) + "\n")
     return report

@@ -16,6 +16,7 @@ threads: null
 
 ablate:
   quick: false         # true: every cell at a smoke budget (what CI runs)
+  report_only: false   # true: the report of the cells finished so far (computes nothing)
   quick_budget:
     steps: 2
     pretrain: [train.batch_size=4, eval.batches=1, eval.batch_size=4, eval.test_batches=1,

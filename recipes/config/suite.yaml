@@ -16,11 +16,14 @@ eval_seed: 1000        # the test episodes' seed (posttrain.yaml's eval.seed: un
 init: auto             # the pre-training checkpoint of ttp and blind (auto: the newest under
                        # outputs/pretrain_bc/, else a short pre-training), resolved once at the
                        # start and recorded: every cell starts from the same one
-posttrain: []          # posttrain.py overrides for every trained cell, e.g. "posttrain=['train.steps=300']"
+posttrain: [train.steps=300, train.time_budget_s=null]
+                       # posttrain.py overrides for every trained cell: by default exactly 300
+                       # steps (no time budget: a cell trains the same whatever the machine's load)
 threads: null          # torch intra-op threads
 
 suite:
   quick: false         # true: every task at a smoke budget (what CI runs), into out_dir
+  report_only: false   # true: the report of the cells finished so far (computes nothing)
   quick_budget:        # what quick=true changes
     episodes: 1
     max_episode_steps: 24    # the evaluation's (eval.max_episode_steps); demos run the task's

@@ -50,6 +50,14 @@ def test_a_quick_ablation_scores_every_cell_on_the_test_split(tmp_path):
                  "pretrain=[" + ",".join(f"'{o}'" for o in small) + "]"]
     with initialize_config_dir(str(ablate_pretrain.CONFIG_DIR), version_base=None):
         report = ablate_pretrain.run(compose("ablate_pretrain", overrides=overrides))
+        more = ablate_pretrain.run(compose("ablate_pretrain", overrides=[
+            *overrides, "seeds=[0,1]", "ablate.report_only=true"]))  # seed 1 never ran
+    assert not (tmp_path / "abl" / "full" / "data1-seed1").exists()  # nothing computed
+    assert more["settings"]["cells"]["finished"] == 3 and more["settings"]["cells"]["total"] == 6
+    assert more["rows"] == report["rows"] and report["settings"]["cells"]["missing"] == []
+    assert "**Incomplete: 3 of 6 cells finished**" in (tmp_path / "abl" / "ablation.md").read_text()
+    with initialize_config_dir(str(ablate_pretrain.CONFIG_DIR), version_base=None):
+        ablate_pretrain.run(compose("ablate_pretrain", overrides=overrides))  # all cached
     rows = {(r["variant"], r["fraction"]): r for r in report["rows"]}
     assert set(rows) == {("full", 1.0), ("neither", 1.0), ("full", 0.5)}
     for (variant, _), r in rows.items():

@@ -61,6 +61,13 @@ def test_a_killed_quick_suite_resumes_and_writes_its_report(tmp_path):
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(str(suite.CONFIG_DIR), version_base=None):
+        partial = suite.run(compose("suite", overrides=[*_overrides(tmp_path),
+                                                        "suite.report_only=true"]))
+        assert not (out / "PlugIn" / "ttp-seed0" / "cell.json").exists()  # nothing computed
+        assert partial["settings"]["cells"] == {"total": 3, "finished": 2,
+                                                "missing": ["PlugIn/ttp-seed0"]}
+        assert set(partial["tasks"]["PlugIn"]["policies"]) == {"expert", "expert_blind"}
+        assert "**Incomplete: 2 of 3 cells finished**" in (out / "report.md").read_text()
         report = suite.run(compose("suite", overrides=_overrides(tmp_path)))
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # not recomputed
     assert (out / "PlugIn" / "ttp-seed0" / "cell.json").exists()
@@ -68,6 +75,8 @@ def test_a_killed_quick_suite_resumes_and_writes_its_report(tmp_path):
         assert (out / name).stat().st_size > 0
     on_disk = json.loads((out / "report.json").read_text())
     assert on_disk["settings"]["quick"] is True and on_disk["settings"]["episodes"] == 1
+    assert on_disk["settings"]["cells"]["missing"] == []
+    assert "Incomplete" not in (out / "report.md").read_text()
     policies = report["tasks"]["PlugIn"]["policies"]
     assert set(policies) == {"expert", "expert_blind", "ttp"}
     assert policies["ttp"]["train_steps"] == [2]

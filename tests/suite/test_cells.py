@@ -6,7 +6,16 @@ import json
 
 import pytest
 
-from ttp_rl.suite.cells import Cell, CellMismatch, CellStore, cell_key, make_cells, run_cells
+from ttp_rl.suite.cells import (
+    Cell,
+    CellMismatch,
+    CellStore,
+    cell_key,
+    completeness,
+    finished_records,
+    make_cells,
+    run_cells,
+)
 
 
 def test_cells_are_task_major_and_untrained_policies_run_once():
@@ -58,3 +67,16 @@ def test_a_cell_cached_with_other_settings_is_refused_naming_both(tmp_path):
     (tmp_path / "A/expert/cell.json").write_text("{not json")
     with pytest.raises(CellMismatch, match="cannot read the cached cell"):
         store.load(cells[0])
+
+
+def test_the_work_so_far_is_the_finished_cells_and_names_the_rest(tmp_path):
+    store = CellStore(tmp_path)
+    cells = make_cells(["A"], ["expert", "ttp"], [0, 1])
+    run_cells(cells[:2], store=store, compute=lambda c, f: {"v": c.name},
+              settings=lambda c: {"episodes": 5}, progress_mode="off")
+    records, missing = finished_records(cells, store=store, settings=lambda c: {"episodes": 5})
+    assert [r["result"]["v"] for r in records] == ["A/expert", "A/ttp-seed0"]
+    assert missing == [Cell("A", "ttp", 1)] and not store.done(Cell("A", "ttp", 1))
+    assert completeness(cells, missing) == {"total": 3, "finished": 2, "missing": ["A/ttp-seed1"]}
+    with pytest.raises(CellMismatch, match="settings key"):  # other settings are refused here too
+        finished_records(cells, store=store, settings=lambda c: {"episodes": 50})

@@ -61,3 +61,16 @@ def test_the_block_is_replaced_in_place_and_the_notes_kept(tmp_path):
     assert text.startswith("# Claims\n\nA note before.\n\n" + BEGIN)
     assert text.endswith(END + "\n\nA note after.\n")
     assert update_claims(out, claims_block(_suite(), _ablation())) == text  # idempotent
+
+
+def test_a_report_of_part_of_the_cells_says_so_in_the_claims():
+    suite = _suite()
+    suite["settings"]["cells"] = {"total": 9, "finished": 7, "missing": ["Pick/ttp_scratch-seed0",
+                                                                        "Peel/ttp-seed0"]}
+    ablation = _ablation()
+    ablation["settings"]["cells"] = {"total": 21, "finished": 8, "missing": ["no_mpg/data1-seed0"]}
+    block = claims_block(suite, ablation)
+    assert ("**Incomplete: 7 of 9 cells finished** (a report of the work so far); not yet run: "
+            "Pick/ttp_scratch-seed0, Peel/ttp-seed0." in block)
+    assert "**Incomplete: 8 of 21 cells finished**" in block
+    assert "Incomplete" not in claims_block(_suite(), _ablation())

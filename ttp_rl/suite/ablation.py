@@ -74,6 +74,8 @@ def _cell(iv: Mapping | None) -> str:
 
 def ablation_markdown(report: Mapping) -> str:
     """Two tables: the variants at the full data, and the full model's data scaling."""
+    from ttp_rl.suite.report import incomplete_note
+
     s = report["settings"]
     head = ("| {} | " + " | ".join(m.upper().replace("_", "-") for m in METRICS)
             + " | paper MPJPE | steps |")
@@ -83,7 +85,8 @@ def ablation_markdown(report: Mapping) -> str:
              f"{s.get('test_fraction')}); mean over seeds (95% t interval over seeds); lower is "
              "better. The paper's MPJPE (H-Tac, 2B model) is quoted for its order."
              + (" A quick smoke run (ablate.quick=true), not a measurement." if s.get("quick")
-                else ""), "", "## Variants (all the data)", "", head.format("variant"), sep]
+                else ""), "", *incomplete_note(s), "## Variants (all the data)", "",
+             head.format("variant"), sep]
     rows = report["rows"]
     for r in rows:
         if r["fraction"] == 1.0:

@@ -28,7 +28,7 @@ from pathlib import Path
 from ttp_rl.progress import Progress
 
 __all__ = ["UNTRAINED", "Cell", "CellStore", "CellMismatch", "cell_key", "make_cells",
-           "run_cells"]
+           "finished_records", "completeness", "run_cells"]
 
 log = logging.getLogger(__name__)
 
@@ -122,6 +122,23 @@ class CellStore:
         tmp.write_text(json.dumps(record, indent=2) + "\n")
         os.replace(tmp, path)
         return record
+
+
+def finished_records(cells: Iterable[Cell], *, store: CellStore,
+                     settings: Callable[[Cell], Mapping]) -> tuple[list[dict], list[Cell]]:
+    """The records of the cells ``store`` has finished (in ``cells``' order; a cell cached with
+    other settings is refused, :class:`CellMismatch`) and the cells not finished yet: what a
+    report of the work so far is built from, computing nothing."""
+    cells = list(cells)
+    done = [c for c in cells if store.done(c)]
+    records = [store.load(c, cell_key(c, settings(c))) for c in done]
+    return records, [c for c in cells if c not in done]
+
+
+def completeness(cells: Sequence[Cell], missing: Sequence[Cell]) -> dict:
+    """``{"total", "finished", "missing": [cell names]}``, recorded in a report's settings."""
+    return {"total": len(cells), "finished": len(cells) - len(missing),
+            "missing": [c.name for c in missing]}
 
 
 def run_cells(cells: Iterable[Cell], *, store: CellStore,

@@ -20,7 +20,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ttp_rl.suite.report import format_score
+from ttp_rl.suite.report import format_score, incomplete_note
 
 __all__ = ["BEGIN", "END", "claims_block", "update_claims", "main"]
 
@@ -92,7 +92,9 @@ def _ablation_claims(ablation: Mapping) -> list[str]:
              "Paper (H-Tac test set, hand-motion MPJPE in mm): full 23.57 < w/o tactile "
              "prediction 24.55 < w/o MPG 24.76 < neither 25.59.", "",
              "Tested by `python recipes/ablate_pretrain.py` (the held-out test split; mean over "
-             "seeds, 95% t interval over seeds):", "", "| variant | MPJPE | paper |", "|---|---|---|"]
+             "seeds, 95% t interval over seeds):", "",
+             *incomplete_note(ablation.get("settings", {})), "| variant | MPJPE | paper |",
+             "|---|---|---|"]
     present = [v for v in ABLATION_ORDER if (v, 1.0) in rows and "mpjpe" in rows[v, 1.0]["metrics"]]
     for v in present:
         iv = rows[v, 1.0]["metrics"]["mpjpe"]
@@ -128,7 +130,7 @@ def claims_block(suite: Mapping | None, ablation: Mapping | None) -> str:
     if suite is not None:
         s = suite["settings"]
         lines += [f"Suite: tasks {s.get('tasks')}, seeds {s.get('seeds')}, {s.get('episodes')} "
-                  f"test episodes a split, init {s.get('init')}.", ""]
+                  f"test episodes a split, init {s.get('init')}.", "", *incomplete_note(s)]
         paper = "; ".join(f"{c} {t} vs {bh}" for c, (t, _, bh) in PAPER_PROGRESS.items())
         lines += _pair_claim(suite, "ttp_vs_blind", "Touch helps (TTP vs its tactile-blind twin)",
                              f"Paper (real robots, task progress %, TTP vs BeingH-0.5 without "

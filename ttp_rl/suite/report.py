@@ -22,7 +22,8 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-__all__ = ["build_report", "write_report", "write_files", "markdown", "plot", "format_score"]
+__all__ = ["build_report", "write_report", "write_files", "markdown", "plot", "format_score",
+           "incomplete_note"]
 
 EXPERT = "expert"
 BOOTSTRAP_DRAWS = 2000
@@ -169,6 +170,15 @@ def format_score(iv: Mapping | None, score: str) -> str:
     return f"{iv['mean']:.2f} ({iv['low']:.2f}-{iv['high']:.2f})"
 
 
+def incomplete_note(settings: Mapping) -> list[str]:
+    """A report's warning lines when it was built from part of its cells (``report_only``)."""
+    cells = settings.get("cells") or {}
+    if not cells.get("missing"):
+        return []
+    return [f"**Incomplete: {cells['finished']} of {cells['total']} cells finished** (a report "
+            f"of the work so far); not yet run: {', '.join(cells['missing'])}.", ""]
+
+
 def markdown(report: Mapping) -> str:
     """The report in the paper's layout: per task the raw score, per category the progress."""
     s = report["settings"]
@@ -179,7 +189,7 @@ def markdown(report: Mapping) -> str:
              f"Seeds {s.get('seeds')}, {s.get('episodes')} test episodes per split (eval seed "
              f"{s.get('eval_seed')}), init {s.get('init')}{machine}"
              + ("; a quick smoke run (suite.quick=true), not a measurement" if s.get("quick")
-                else ""), "", "## Per task", ""]
+                else ""), "", *incomplete_note(s), "## Per task", ""]
     for name, task in report["tasks"].items():
         score = task["score"]
         what = "success rate, 95% Wilson" if score == "success" else f"{score}, 95% Student-t"
