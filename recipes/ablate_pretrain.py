@@ -73,6 +73,15 @@ def cell_overrides(cfg: DictConfig, variant: str, fraction: float) -> list[str]:
     return out
 
 
+def data_identity(cfg: DictConfig) -> str:
+    """What the cells train on: the ``data.path`` of ``pretrain`` overrides, else the embedded
+    default dataset's version (:data:`ttp_rl.data.synthetic.DEFAULT_VERSION`)."""
+    from ttp_rl.data.synthetic import DEFAULT_VERSION
+
+    paths = [str(o).split("=", 1)[1] for o in cfg.pretrain if str(o).startswith("data.path=")]
+    return paths[-1] if paths else f"default:{DEFAULT_VERSION}"
+
+
 def run(cfg: DictConfig) -> dict:
     """Run (or resume) the ablations from a composed config; returns the report."""
     import pretrain_bc
@@ -90,8 +99,8 @@ def run(cfg: DictConfig) -> dict:
     def parse(cell):
         return cell.task, float(cell.policy.removeprefix("data"))
 
-    def settings(cell) -> dict:
-        return {"overrides": cell_overrides(cfg, *parse(cell))}
+    def settings(cell) -> dict:  # the default dataset's version too: a new corpus is new cells
+        return {"overrides": cell_overrides(cfg, *parse(cell)), "data": data_identity(cfg)}
 
     def compute(cell, folder: Path) -> dict:
         variant, fraction = parse(cell)
@@ -114,7 +123,8 @@ def run(cfg: DictConfig) -> dict:
         "seeds": [int(s) for s in cfg.seeds], "test_fraction": float(cfg.test_fraction),
         "steps": int(cfg.ablate.quick_budget.steps if cfg.ablate.quick else cfg.steps),
         "quick": bool(cfg.ablate.quick), "pretrain": [str(o) for o in cfg.pretrain],
-        "cells": completeness(cells, missing), "machine": cpu_info()})
+        "data": data_identity(cfg), "cells": completeness(cells, missing),
+        "machine": cpu_info()})
     paths = write_ablation_report(report, cfg.out_dir)
     sys.stdout.write(json.dumps({k: str(v) for k, v in paths.items()}) + "\n")
     return report

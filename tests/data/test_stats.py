@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from ttp_rl.data import lerobot_format as lf
-from ttp_rl.data.stats import compute_dataset_stats, instruction_prefix, main, plot_dataset_stats
+from ttp_rl.data.stats import (
+    compute_dataset_stats,
+    instruction_prefix,
+    main,
+    plot_dataset_stats,
+    region_means,
+)
 from ttp_rl.data.writer import LeRobotWriter
 
 
@@ -48,6 +54,20 @@ def test_statistics(dataset):
     assert compute_dataset_stats(dataset, prefix_words=2).prefix_counts["grasp the"] == 2
 
 
+def test_region_means_group_the_taxels_by_finger_and_palm(dataset):
+    from ttp_rl.spaces.taxels import load_taxel_layout
+
+    means = region_means(compute_dataset_stats(dataset))
+    assert means["left"]["palm"] == pytest.approx(0.9) and means["left"]["fingertips"] == pytest.approx(0.9)
+    names = np.array(load_taxel_layout(side="right").region_names)[
+        load_taxel_layout(side="right").taxel_region.numpy()]
+    first = names[:20]  # the taxels the fixture presses (the first 20)
+    thumb = np.char.startswith(names, "thumb")
+    expected = np.char.startswith(first, "thumb").sum() * (4 * 1.0 + 6 * 0.5) / 12 / thumb.sum()
+    assert means["right"]["thumb"] == pytest.approx(expected)
+    assert means["right"]["palm"] == 0.0 and means["right"]["little"] == 0.0
+
+
 def test_instruction_prefix():
     assert instruction_prefix("  Push the ball forward") == "push"
     assert instruction_prefix("Stack, then pour", words=1) == "stack"
@@ -64,3 +84,13 @@ def test_plot_and_cli(dataset, tmp_path):
     assert img[..., :3].std() > 0.05  # not a blank canvas
     assert main([str(dataset), "--out", str(tmp_path / "cli.png")]) == 0
     assert (tmp_path / "cli.png").stat().st_size > 10_000
+
+
+def test_cli_prints_the_region_means_last(dataset, tmp_path, capsys):
+    import json
+
+    main([str(dataset), "--out", str(tmp_path / "cli.png")])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["episodes"] == 3 and summary["available_frames"] == {"left": 2, "right": 12}
+    assert summary["mean_touch"]["left"]["palm"] == pytest.approx(0.9)
+    assert summary["prefixes"] == {"grasp": 2, "lift": 1}

@@ -35,41 +35,68 @@ def test_same_seed_identical_different_seed_different(generator):
     assert a.task != c.task or not np.array_equal(a.frames[lf.STATE], c.frames[lf.STATE])
 
 
-def test_episode_contents(generator):
-    ep = generator.episode(1)
+def _episode_of(generator, side):
+    """The first episode of ``generator`` whose acting hand is ``side``."""
+    for i in range(40):
+        if generator.spec(i).side == side:
+            return generator.episode(i)
+    raise AssertionError(f"no {side}-hand episode among the first 40")
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_episode_contents(generator, side):
+    ep = _episode_of(generator, side)
     f = ep.frames
     t = f[lf.STATE].shape[0]
-    assert 35 <= t <= 80
+    other = "left" if side == "right" else "right"
+    pre = "" if side == "right" else "left_"  # the unified slots: the right hand's are unprefixed
+    assert 35 <= t <= 110
     assert f[lf.image_feature("ego")].shape == (t, 64, 64, 3)
-    # the left hand is absent: masked out of state/action, tactile unavailable
-    assert not f[lf.STATE_MASK][:, slot("left_theta")].any()
-    assert not f[lf.ACTION_MASK][:, slot("left_eef_position")].any()
-    assert f[lf.STATE_MASK][:, slot("right_theta")].all()
-    assert f[lf.STATE_MASK][:, slot("right_beta")].all()
-    assert not f[lf.ACTION_MASK][:, slot("right_beta")].any()  # state-only slot
-    assert (f[lf.TACTILE_AVAILABLE] == [False, True]).all()
+    # the other hand is absent: masked out of state/action, tactile unavailable and zero
+    assert not f[lf.STATE_MASK][:, slot(f"{other}_theta")].any()
+    assert f[lf.STATE_MASK][:, slot(f"{side}_theta")].all()
+    assert f[lf.STATE_MASK][:, slot(f"{side}_beta")].all()
+    assert not f[lf.ACTION_MASK][:, slot(f"{side}_beta")].any()  # state-only slot
+    assert f[lf.ACTION_MASK][:, slot(f"{pre}eef_position")].all()
+    assert (f[lf.TACTILE_AVAILABLE] == [side == "left", side == "right"]).all()
+    assert not f[lf.TACTILE_BY_HAND[other]].any() and f[lf.TACTILE_BY_HAND[side]].any()
+    assert not f[lf.mano_feature(other, "hand_pose")].any()
     # the action is the next frame's state
     am = f[lf.ACTION_MASK][0]
     assert np.array_equal(f[lf.ACTION][:-1][:, am], f[lf.STATE][1:][:, am])
     # MANO parameters sit in the unified slots
-    assert np.allclose(f[lf.STATE][:, slot("right_theta")], f[lf.mano_feature("right", "hand_pose")])
-    assert np.allclose(f[lf.STATE][:, slot("eef_position")], f[lf.mano_feature("right", "transl")])
+    assert np.allclose(f[lf.STATE][:, slot(f"{side}_theta")],
+                       f[lf.mano_feature(side, "hand_pose")])
+    assert np.allclose(f[lf.STATE][:, slot(f"{pre}eef_position")],
+                       f[lf.mano_feature(side, "transl")])
     # the hand moves: wrist travels, images change
-    travel = np.linalg.norm(np.diff(f[lf.mano_feature("right", "transl")], axis=0), axis=1).sum()
+    travel = np.linalg.norm(np.diff(f[lf.mano_feature(side, "transl")], axis=0), axis=1).sum()
     assert travel > 0.1
     img = f[lf.image_feature("ego")].astype(np.int16)
-    assert np.abs(img[-1] - img[0]).mean() > 1.0
+    assert np.abs(img - img[0]).mean(axis=(1, 2, 3)).max() > 1.0  # the hand comes into view
+
+
+def test_a_two_handed_episode_carries_both_hands(generator):
+    ep = _episode_of(generator, "both")
+    f = ep.frames
+    assert f[lf.TACTILE_AVAILABLE].all()
+    assert f[lf.STATE_MASK][:, slot("left_theta")].all() and f[lf.STATE_MASK][:, slot("right_theta")].all()
+    for side in ("right", "left"):  # both hands touch the object at some frame
+        assert f[lf.TACTILE_BY_HAND[side]].max(axis=1).max() > 0, side
+    assert ep.task.split()[0] in ("lift", "hold")
 
 
 def test_contacts_start_after_approach_and_grasps_touch(generator):
     touched = 0
-    for i in range(6):
+    for i in range(8):
         ep = generator.episode(i)
-        contact = ep.frames[lf.TACTILE_RIGHT].max(axis=1) > 0  # [T]
+        contact = np.zeros(ep.frames[lf.STATE].shape[0], bool)
+        for side in ("right", "left"):
+            contact |= ep.frames[lf.TACTILE_BY_HAND[side]].max(axis=1) > 0  # [T]
         assert not contact[:5].any(), f"episode {i} ({ep.task!r}) touches during the reach"
         touched += bool(contact.any())
-        assert ep.spec.verb in VERBS and ep.task.split()[0] in ("grasp", "lift", "push", "move", "place")
-    assert touched >= 5
+        assert ep.spec.verb in VERBS and ep.task.split()[0] == ep.spec.verb
+    assert touched >= 7
 
 
 def test_small_dataset_reads_back(tmp_path):

@@ -31,6 +31,10 @@ def test_the_cells_are_the_variants_then_the_data_scaling():
     ov = ablate_pretrain.cell_overrides(_compose(), "no_mpg", 0.25)
     assert "model.mpg=false" in ov and "model.tactile_expert=true" in ov
     assert "data.fraction=0.25" in ov and "train.time_budget_s=null" in ov
+    from ttp_rl.data.synthetic import DEFAULT_VERSION
+
+    assert ablate_pretrain.data_identity(_compose()) == f"default:{DEFAULT_VERSION}"
+    assert ablate_pretrain.data_identity(_compose("pretrain=['data.path=/my/data']")) == "/my/data"
     with pytest.raises(SystemExit, match=r"unknown variants \['no_vision'\]"):
         ablate_pretrain.cells_of(_compose("variants=[full,no_vision]"))
 

@@ -13,11 +13,17 @@ VENV_BIN = Path(sys.executable).parent
 
 @pytest.fixture(scope="session")
 def synthetic_dataset(tmp_path_factory) -> Path:
-    """Two episodes of ttp_rl's synthetic dataset, built once per session."""
-    from ttp_rl.data.synthetic import main
+    """Two right-hand episodes of ttp_rl's synthetic dataset, built once per session (the first
+    seed from 3 whose episodes 0 and 1 the right hand alone performs)."""
+    import numpy as np
 
+    from ttp_rl.data.synthetic import main
+    from ttp_rl.data.synthetic_tasks import sample_episode_spec
+
+    seed = next(s for s in range(3, 200) if all(
+        sample_episode_spec(np.random.default_rng([s, i])).side == "right" for i in (0, 1)))
     out = tmp_path_factory.mktemp("viz_data") / "synthetic"
-    assert main(["--out", str(out), "--episodes", "2", "--seed", "3", "--workers", "1"]) == 0
+    assert main(["--out", str(out), "--episodes", "2", "--seed", str(seed), "--workers", "1"]) == 0
     return out
 
 

@@ -4,6 +4,9 @@
 frames where the hand has a sensor (``observation.tactile.available``); (b) the counts of the
 instruction prefixes (the first word of each episode's instruction, lower-cased), sorted by count.
 
+(c) :func:`region_means`: per hand, the mean touch of each finger, of the fingertips and of the
+palm (the mean over the region's taxels of (a)), which the command line prints as one JSON line.
+
 Command line (headless, matplotlib's Agg backend)::
 
     python -m ttp_rl.data.stats DATASET_DIR --out stats.png
@@ -17,8 +20,10 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
+import sys
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +38,7 @@ __all__ = [
     "DatasetStats",
     "instruction_prefix",
     "compute_dataset_stats",
+    "region_means",
     "plot_dataset_stats",
     "main",
 ]
@@ -95,6 +101,30 @@ def compute_dataset_stats(root: str | os.PathLike, *, prefix_words: int = 1) -> 
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = total / count[:, None]  # [hands, 351]; NaN where count == 0
     return DatasetStats(mean, count, ds.num_frames, ds.num_episodes, prefixes)
+
+
+#: the groups of :func:`region_means`: fingers (all their taxels), the fingertips, the palm
+REGION_GROUPS = ("thumb", "index", "middle", "ring", "little", "fingertips", "palm")
+
+
+def region_means(stats: DatasetStats) -> dict[str, dict[str, float] | None]:
+    """hand -> group (:data:`REGION_GROUPS`) -> the mean touch over the group's taxels of
+    ``stats.mean_tactile`` (``None`` for a hand without data). A finger is every taxel of its
+    regions; ``fingertips`` the five ``*_tip`` regions; ``palm`` the ``palm_*`` regions."""
+    from ttp_rl.spaces.taxels import load_taxel_layout
+
+    out: dict[str, dict[str, float] | None] = {}
+    for h, hand in enumerate(HAND_NAMES):
+        if stats.available_frames[h] == 0:
+            out[hand] = None
+            continue
+        layout = load_taxel_layout(side=hand)
+        names = np.array(layout.region_names)[layout.taxel_region.numpy()]  # [351] region name
+        groups = {g: np.char.startswith(names, g) for g in REGION_GROUPS[:5]}
+        groups["fingertips"] = np.char.endswith(names, "_tip")
+        groups["palm"] = np.char.startswith(names, "palm")
+        out[hand] = {g: float(stats.mean_tactile[h, m].mean()) for g, m in groups.items()}
+    return out
 
 
 def _palm_view(vertices: np.ndarray, faces: np.ndarray, palm_normal: np.ndarray):
@@ -216,6 +246,11 @@ def main(argv: list[str] | None = None) -> int:
     path = plot_dataset_stats(stats, args.out, title=Path(args.root).name)
     log.info("wrote %s (%d episodes, %d frames; prefixes %s)", path, stats.num_episodes,
              stats.num_frames, dict(stats.prefix_counts.most_common()))
+    summary = {"episodes": stats.num_episodes, "frames": stats.num_frames,
+               "available_frames": dict(zip(HAND_NAMES, map(int, stats.available_frames))),
+               "mean_touch": region_means(stats),
+               "prefixes": dict(stats.prefix_counts.most_common()), "figure": str(path)}
+    sys.stdout.write(json.dumps(summary) + "\n")
     return 0
 
 

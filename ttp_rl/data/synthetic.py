@@ -1,23 +1,28 @@
 """The embedded default dataset: a synthetic H-Tac-like human hand-object dataset.
 
-What the pre-training recipe trains on when it is given no dataset. Each episode: the right hand
-(the project's hand model, stand-in by default) reaches for, grasps, lifts, carries, places or
-pushes one primitive object (box, ball, cylinder or capsule; two size classes; eight colours) on a
-textured table, following a language instruction that names the verb and the object
-(:mod:`ttp_rl.data.synthetic_tasks`). Per frame it stores:
+What the pre-training recipe trains on when it is given no dataset. Each episode: the right
+hand, the left hand or both (the paper's H-Tac has both hands, the right stronger) grasp, lift,
+place, move, push, stack, insert, pour, wipe, squeeze, pinch, peel, fold or hold one primitive
+object (box, ball, cylinder or capsule; two size classes; eight colours; ``stack`` / ``insert``
+add a target object) on a textured table, following a language instruction led by the verb
+(:mod:`ttp_rl.data.synthetic_tasks`; grasps with an opposed thumb and palm contact,
+:mod:`ttp_rl.data.synthetic_grasps`; motions, :mod:`ttp_rl.data.synthetic_scripts`). Per frame
+it stores:
 
 - ``observation.images.ego``: a 64x64 egocentric RGB frame rendered by MuJoCo (offscreen, EGL)
-  from the posed 778-vertex hand mesh, the object and the table (:mod:`ttp_rl.data.synthetic_scene`);
+  from the posed 778-vertex hand meshes, the objects and the table
+  (:mod:`ttp_rl.data.synthetic_scene`);
 - ``observation.state`` / ``action``: the ``human_mano`` embodiment's unified 200-dim vectors.
-  State ``s_t`` is the right hand's MANO parameters at frame ``t``; the action ``a_t`` is the
-  state of frame ``t + 1`` (absolute next pose; the last frame repeats itself), the usual
-  convention for human data without a controller;
-- ``observation.mano.right.*``: the MANO parameters themselves;
-- ``observation.tactile.right``: the HOI-Tac pipeline's output (:mod:`ttp_rl.data.hoi_tac`:
-  per-vertex contact = analytic signed distance to the primitive below 5 mm, pooled per taxel);
-- the left hand is ABSENT: its state/action dims are zero and masked out (``state_mask`` /
-  ``action_mask`` False), its tactile row is zeros with ``observation.tactile.available`` False
-  ("no data", never "no contact", as the paper does for inactive arms).
+  State ``s_t`` is the hands' MANO parameters at frame ``t``; the action ``a_t`` is the state of
+  frame ``t + 1`` (absolute next pose; the last frame repeats itself), the usual convention for
+  human data without a controller;
+- ``observation.mano.{right,left}.*``: the MANO parameters themselves;
+- ``observation.tactile.{right,left}``: the HOI-Tac pipeline's output (:mod:`ttp_rl.data.hoi_tac`:
+  per-vertex contact = analytic signed distance to any object below 5 mm, pooled per taxel);
+- a hand ABSENT from an episode has its state/action dims masked out (``state_mask`` /
+  ``action_mask`` False), zeros in its MANO and tactile features and
+  ``observation.tactile.available`` False ("no data", never "no contact", as the paper does for
+  inactive arms).
 
 Generation is deterministic for a seed (episode ``i`` draws from ``numpy.random.default_rng([seed,
 i])``). Command line::
@@ -43,14 +48,8 @@ import torch
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.hoi_tac import DEFAULT_CONTACT_THRESHOLD, vertex_contacts
 from ttp_rl.data.staging import staging_dir
-from ttp_rl.data.synthetic_tasks import (
-    COLOURS,
-    EpisodeSpec,
-    instruction,
-    sample_episode_spec,
-    script_episode,
-)
-from ttp_rl.keys import HAND_NAMES, NUM_HANDS, NUM_TAXELS
+from ttp_rl.data.synthetic_tasks import COLOURS, EpisodeSpec, instruction, sample_episode_spec
+from ttp_rl.keys import ACTION_DIM, HAND_NAMES, NUM_HANDS, NUM_TAXELS
 from ttp_rl.progress import Progress
 from ttp_rl.spaces.tactile import vertices_to_taxels
 
@@ -74,14 +73,13 @@ log = logging.getLogger(__name__)
 #: The embodiment every synthetic episode is recorded as.
 EMBODIMENT: str = "human_mano"
 #: Name (and version) of the default dataset's cache folder; bump when the generator changes.
-DEFAULT_VERSION: str = "default-v1"
+DEFAULT_VERSION: str = "default-v2"  # v2: both hands, thumb opposition, palm contact, 15 verbs
 DEFAULT_EPISODES: int = 200
 DEFAULT_SEED: int = 0
 DEFAULT_FPS: float = 10.0
 DEFAULT_IMAGE_SIZE: int = 64
 _CAMERA = "ego"
-_SIDE = "right"
-_HAND = HAND_NAMES.index(_SIDE)
+_SIDES = ("right", "left")
 
 
 @dataclass(frozen=True)
@@ -91,17 +89,17 @@ class SyntheticEpisode:
     Attributes:
         frames: feature name -> array ``[T, *shape]`` (exactly the dataset's features).
         task: the instruction; spec: the sampled :class:`EpisodeSpec`.
-        keypoints: float ``[T, 21, 3]`` the right hand's keypoints (world, m).
+        keypoints: side -> float ``[T, 21, 3]``, the keypoints (world, m) of the episode's hands.
     """
 
     frames: dict[str, np.ndarray]
     task: str
     spec: EpisodeSpec
-    keypoints: np.ndarray
+    keypoints: dict[str, np.ndarray]
 
 
 def _features(image_size: int) -> dict[str, dict]:
-    return lf.tactile_features(cameras={_CAMERA: (image_size, image_size)}, mano_sides=(_SIDE,))
+    return lf.tactile_features(cameras={_CAMERA: (image_size, image_size)}, mano_sides=_SIDES)
 
 
 class SyntheticGenerator:
@@ -135,21 +133,24 @@ class SyntheticGenerator:
         self.seed = int(seed)
         self.image_size = int(image_size)
         self.threshold = float(contact_threshold)
-        self.model = make_hand_model(_SIDE)
-        self.rig = HandRig(self.model)
-        self.layout = load_taxel_layout(side=_SIDE)
+        self.models = {side: make_hand_model(side) for side in _SIDES}
+        self.rigs = {side: HandRig(model) for side, model in self.models.items()}
+        self.layouts = {side: load_taxel_layout(side=side) for side in _SIDES}
         self.embodiment = get_embodiment(EMBODIMENT)
         self.features = _features(self.image_size)
         self.scene = SyntheticScene(
-            self.rig.faces, self.rig.rest_vertices, width=self.image_size, height=self.image_size
+            {side: (rig.faces, rig.rest_vertices) for side, rig in self.rigs.items()},
+            width=self.image_size, height=self.image_size,
         )
         emb = self.embodiment
-        right = torch.zeros(emb.native_dim)
-        for field in ("transl", "global_orient", "beta", "theta"):
-            right[emb.field_slice(f"{_SIDE}_{field}")] = 1.0
-        used = emb.to_unified(right) != 0  # [200]: the right hand's unified dims
-        self.state_mask = (emb.state_mask() & used).numpy()
-        self.action_mask = (emb.action_mask() & used).numpy()
+        self.state_mask, self.action_mask = {}, {}
+        for side in _SIDES:  # each hand's unified dims
+            native = torch.zeros(emb.native_dim)
+            for field in ("transl", "global_orient", "beta", "theta"):
+                native[emb.field_slice(f"{side}_{field}")] = 1.0
+            used = emb.to_unified(native) != 0  # [200]
+            self.state_mask[side] = (emb.state_mask() & used).numpy()
+            self.action_mask[side] = (emb.action_mask() & used).numpy()
 
     def spec(self, index: int) -> EpisodeSpec:
         """The spec of episode ``index`` (deterministic in ``(seed, index)``)."""
@@ -166,42 +167,66 @@ class SyntheticGenerator:
             torch.set_num_threads(threads)
 
     def _episode(self, index: int) -> SyntheticEpisode:
+        from ttp_rl.data.synthetic_scripts import script_episode
+
         spec = self.spec(index)
-        motion = script_episode(spec, self.rig)
+        motion = script_episode(spec, self.rigs)
         t = motion.num_frames
-        obj_pose = torch.as_tensor(motion.object_pose, dtype=torch.float32)[:, None]  # [T, 1, 4, 4]
-        # HOI-Tac on the already posed mesh (hoi_tac_sequence would pose it again from the
-        # same MANO parameters): binary contacts by distance threshold -> taxels
-        contact = vertex_contacts(motion.vertices, [spec.shape], obj_pose, threshold=self.threshold)
+        shapes, poses = [spec.shape], [motion.object_pose]
+        shown = [(spec.shape, COLOURS[spec.colour])]
+        if spec.target is not None:
+            shapes.append(spec.target)
+            poses.append(motion.target_pose)
+            shown.append((spec.target, COLOURS[spec.target_colour]))
+        obj_pose = torch.as_tensor(np.stack(poses, axis=1), dtype=torch.float32)  # [T, n, 4, 4]
         tactile = torch.zeros(t, NUM_HANDS, NUM_TAXELS)
-        tactile[:, _HAND] = vertices_to_taxels(contact.float(), self.layout, validate=False)
         available = torch.zeros(t, NUM_HANDS, dtype=torch.bool)
-        available[:, _HAND] = True
         emb = self.embodiment
         native = torch.zeros(t, emb.native_dim)
-        for field, mano_name in (("transl", "transl"), ("global_orient", "global_orient"),
-                                 ("beta", "betas"), ("theta", "hand_pose")):  # fmt: skip
-            native[:, emb.field_slice(f"{_SIDE}_{field}")] = motion.mano[mano_name]
+        state_mask = np.zeros(ACTION_DIM, bool)  # [200]: the union of the episode's hands' dims
+        action_mask = np.zeros_like(state_mask)
+        frames: dict[str, np.ndarray] = {}
+        for side in _SIDES:
+            h = HAND_NAMES.index(side)
+            hand = motion.hands.get(side)
+            for field in lf.MANO_FIELDS:  # zeros for an absent hand (masked, unavailable)
+                size = self.features[lf.mano_feature(side, field)]["shape"]
+                frames[lf.mano_feature(side, field)] = (
+                    hand.mano[field].numpy().astype(np.float32) if hand is not None
+                    else np.zeros((t, *size), np.float32))
+            if hand is None:
+                continue
+            # HOI-Tac on the already posed mesh: binary contacts by distance threshold -> taxels
+            contact = vertex_contacts(hand.vertices, shapes, obj_pose, threshold=self.threshold)
+            tactile[:, h] = vertices_to_taxels(contact.float(), self.layouts[side],
+                                               validate=False)
+            available[:, h] = True
+            for field, mano_name in (("transl", "transl"), ("global_orient", "global_orient"),
+                                     ("beta", "betas"), ("theta", "hand_pose")):  # fmt: skip
+                native[:, emb.field_slice(f"{side}_{field}")] = hand.mano[mano_name]
+            state_mask |= self.state_mask[side]
+            action_mask |= self.action_mask[side]
         state = emb.to_unified(native).numpy().astype(np.float32)  # [T, 200]
         action = np.concatenate([state[1:], state[-1:]], axis=0)  # a_t = s_{t+1}
-        action = np.where(self.action_mask, action, 0.0).astype(np.float32)
-        self.scene.set_object(spec.shape, rgba=COLOURS[spec.colour])
+        action = np.where(action_mask, action, 0.0).astype(np.float32)
+        self.scene.set_objects(shown)
         self.scene.set_table_rgba(spec.table_rgba)
-        verts = motion.vertices.double().numpy()
-        images = np.stack([self.scene.render(verts[i], motion.object_pose[i]) for i in range(t)])
-        frames: dict[str, np.ndarray] = {
+        verts = {side: hand.vertices.double().numpy() for side, hand in motion.hands.items()}
+        images = np.stack([
+            self.scene.render({side: v[i] for side, v in verts.items()}, [p[i] for p in poses])
+            for i in range(t)])  # fmt: skip
+        frames.update({
             lf.image_feature(_CAMERA): images,
             lf.STATE: state,
-            lf.STATE_MASK: np.tile(self.state_mask, (t, 1)),
+            lf.STATE_MASK: np.tile(state_mask, (t, 1)),
             lf.ACTION: action,
-            lf.ACTION_MASK: np.tile(self.action_mask, (t, 1)),
+            lf.ACTION_MASK: np.tile(action_mask, (t, 1)),
             lf.TACTILE_AVAILABLE: available.numpy(),
-        }
-        for h, hand in enumerate(HAND_NAMES):
-            frames[lf.TACTILE_BY_HAND[hand]] = tactile[:, h].numpy().astype(np.float32)
-        for field in lf.MANO_FIELDS:
-            frames[lf.mano_feature(_SIDE, field)] = motion.mano[field].numpy().astype(np.float32)
-        return SyntheticEpisode(frames, instruction(spec), spec, motion.keypoints.numpy())
+        })
+        for h, name in enumerate(HAND_NAMES):
+            frames[lf.TACTILE_BY_HAND[name]] = tactile[:, h].numpy().astype(np.float32)
+        keypoints = {side: hand.keypoints.numpy() for side, hand in motion.hands.items()}
+        return SyntheticEpisode(frames, instruction(spec), spec, keypoints)
 
     def close(self) -> None:
         self.scene.close()

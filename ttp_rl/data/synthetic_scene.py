@@ -1,8 +1,9 @@
 """The synthetic generator's tabletop scene, rendered offscreen by MuJoCo.
 
-One MuJoCo model holds a textured table, one kinematic (mocap) body per primitive kind, and the
-hand: a 778-vertex mesh geom whose vertices (and normals) are rewritten every frame and re-uploaded
-to the GL context with ``mujoco.mjr_uploadMesh``. Nothing is simulated: the generator scripts
+One MuJoCo model holds a textured table, one kinematic (mocap) body per primitive kind (so an
+episode shows up to four objects, of distinct kinds), and the hands: per hand a 778-vertex mesh
+geom whose vertices (and normals) are rewritten every frame and re-uploaded to the GL context
+with ``mujoco.mjr_uploadMesh`` (a hand absent from a frame is moved below the floor). Nothing is simulated: the generator scripts
 every pose; MuJoCo is only the renderer. The scene is built once and reused across episodes
 (object size, colour and the table tint are model fields that change per episode), so the EGL
 context is created once.
@@ -17,6 +18,7 @@ see the platform notes); set it yourself before the first import of mujoco to pi
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -51,12 +53,17 @@ def look_at_xyaxes(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.concatenate([x_axis, y_axis])
 
 
-def _scene_xml(faces: np.ndarray, vertices: np.ndarray, width: int, height: int) -> str:
+def _scene_xml(hands: Mapping[str, tuple[np.ndarray, np.ndarray]], width: int, height: int) -> str:
     hx, hy, hz = TABLE_HALF_EXTENTS
     xy = " ".join(f"{v:.6f}" for v in look_at_xyaxes(_EGO_POS, _EGO_TARGET))
     pos = " ".join(f"{v:.4f}" for v in _EGO_POS)
-    vert = " ".join(f"{v:.6f}" for v in vertices.reshape(-1))
-    face = " ".join(str(int(i)) for i in faces.reshape(-1))
+    meshes, geoms = [], []
+    for side, (faces, vertices) in hands.items():
+        vert = " ".join(f"{v:.6f}" for v in vertices.reshape(-1))
+        face = " ".join(str(int(i)) for i in faces.reshape(-1))
+        meshes.append(f'<mesh name="hand_{side}" vertex="{vert}" face="{face}"/>')
+        geoms.append(f'<geom name="hand_{side}" type="mesh" mesh="hand_{side}" material="skin" '
+                     f'rgba="0.93 0.76 0.64 1" contype="0" conaffinity="0" mass="0.4"/>')
     bodies = []
     for kind in PRIMITIVE_KINDS:
         size = {"box": "0.03 0.03 0.03", "sphere": "0.03", "cylinder": "0.03 0.03",
@@ -84,7 +91,7 @@ def _scene_xml(faces: np.ndarray, vertices: np.ndarray, width: int, height: int)
     <material name="floor" texture="floor" texrepeat="4 4"/>
     <material name="object" specular="0.3" shininess="0.3"/>
     <material name="skin" specular="0.1" shininess="0.1"/>
-    <mesh name="hand" vertex="{vert}" face="{face}"/>
+    {"".join(meshes)}
   </asset>
   <worldbody>
     <light name="sun" directional="true" pos="0.3 -0.3 1.5" dir="-0.2 0.3 -1"
@@ -93,8 +100,7 @@ def _scene_xml(faces: np.ndarray, vertices: np.ndarray, width: int, height: int)
           contype="0" conaffinity="0"/>
     <geom name="table" type="box" pos="0 0 {-hz}" size="{hx} {hy} {hz}" material="table"
           contype="0" conaffinity="0"/>
-    <geom name="hand" type="mesh" mesh="hand" material="skin" rgba="0.93 0.76 0.64 1"
-          contype="0" conaffinity="0" mass="0.4"/>
+    {"".join(geoms)}
     {"".join(bodies)}
     <camera name="{EGO_CAMERA}" pos="{pos}" xyaxes="{xy}" fovy="54"/>
   </worldbody>
@@ -113,64 +119,79 @@ def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return vn / np.maximum(norm, 1e-12)
 
 
+class _HandMesh:
+    """Where one hand's mesh lives in the compiled model (vertex / normal slices, faces)."""
+
+    def __init__(self, mujoco, m, side: str, num_vertices: int) -> None:
+        self.geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"hand_{side}")
+        self.mesh = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MESH, f"hand_{side}")
+        adr, num = m.mesh_vertadr[self.mesh], m.mesh_vertnum[self.mesh]
+        if num != num_vertices:
+            raise RuntimeError(
+                f"MuJoCo compiled the {side} hand mesh to {num} vertices, expected "
+                f"{num_vertices} (unreferenced or duplicate vertices are dropped by MuJoCo; pass "
+                "a clean mesh)"
+            )
+        self.vert = slice(int(adr), int(adr + num))
+        nadr, nnum = m.mesh_normaladr[self.mesh], m.mesh_normalnum[self.mesh]
+        self.normal = slice(int(nadr), int(nadr + nnum))
+        fadr, fnum = m.mesh_faceadr[self.mesh], m.mesh_facenum[self.mesh]
+        self.faces = np.asarray(m.mesh_face[fadr : fadr + fnum], dtype=np.int64)
+        facenormal = np.asarray(m.mesh_facenormal[fadr : fadr + fnum], dtype=np.int64)
+        # which vertex each stored normal belongs to (MuJoCo may store one normal per corner)
+        self.normal_vertex = np.zeros(int(nnum), dtype=np.int64)
+        self.normal_vertex[facenormal.reshape(-1)] = self.faces.reshape(-1)
+        # the vertices written per frame are world coordinates: put the geom frame at the origin
+        m.geom_pos[self.geom] = 0.0
+        m.geom_quat[self.geom] = (1.0, 0.0, 0.0, 0.0)
+        m.geom_rbound[self.geom] = 10.0
+
+
 class SyntheticScene:
-    """Offscreen MuJoCo renderer of a hand mesh, one primitive object and a table.
+    """Offscreen MuJoCo renderer of the hands, primitive objects and a table.
 
     Args:
-        faces: int ``[F, 3]``: the hand mesh's triangles (e.g. the hand model's faces).
-        rest_vertices: float ``[V, 3]``: any valid pose of the hand mesh (to compile the model).
+        hands: side (``"right"`` / ``"left"``) -> ``(faces int [F, 3], rest_vertices float
+            [V, 3])``: each hand mesh's triangles and any valid pose (to compile the model).
 
     Keyword Args:
         width: image width in pixels.
         height: image height in pixels.
 
     Examples:
-        >>> scene = SyntheticScene(faces, verts, width=64, height=64)  # doctest: +SKIP
-        >>> scene.set_object(Primitive("sphere", (0.04,)), rgba=(1, 0, 0, 1))  # doctest: +SKIP
-        >>> rgb = scene.render(hand_vertices, object_pose)  # uint8 [64, 64, 3]  # doctest: +SKIP
+        >>> scene = SyntheticScene({"right": (faces, verts)}, width=64, height=64)  # doctest: +SKIP
+        >>> scene.set_objects([(Primitive("sphere", (0.04,)), (1, 0, 0, 1))])  # doctest: +SKIP
+        >>> rgb = scene.render({"right": hand_vertices}, [object_pose])  # [64, 64, 3]  # doctest: +SKIP
     """
 
-    def __init__(
-        self, faces: np.ndarray, rest_vertices: np.ndarray, *, width: int = 64, height: int = 64
-    ) -> None:
+    def __init__(self, hands: Mapping[str, tuple[np.ndarray, np.ndarray]], *, width: int = 64,
+                 height: int = 64) -> None:
         os.environ.setdefault("MUJOCO_GL", "egl")
         import mujoco
 
         self._mj = mujoco
-        faces = np.asarray(faces, dtype=np.int64)
-        rest = np.asarray(rest_vertices, dtype=np.float64)
-        if faces.ndim != 2 or faces.shape[1] != 3:
-            raise ValueError(f"faces must have shape [F, 3], got {list(faces.shape)}")
-        if rest.ndim != 2 or rest.shape[1] != 3 or faces.max() >= rest.shape[0]:
-            raise ValueError(
-                f"rest_vertices must have shape [V, 3] with V > max face index {int(faces.max())},"
-                f" got {list(rest.shape)}"
-            )
-        self.model = mujoco.MjModel.from_xml_string(_scene_xml(faces, rest, width, height))
+        clean = {}
+        for side, (faces, rest) in hands.items():
+            faces = np.asarray(faces, dtype=np.int64)
+            rest = np.asarray(rest, dtype=np.float64)
+            if faces.ndim != 2 or faces.shape[1] != 3:
+                raise ValueError(f"{side} hand: faces must have shape [F, 3], got "
+                                 f"{list(faces.shape)}")
+            if rest.ndim != 2 or rest.shape[1] != 3 or faces.max() >= rest.shape[0]:
+                raise ValueError(
+                    f"{side} hand: rest_vertices must have shape [V, 3] with V > max face index "
+                    f"{int(faces.max())}, got {list(rest.shape)}"
+                )
+            clean[side] = (faces, rest)
+        if not clean:
+            raise ValueError("SyntheticScene needs at least one hand mesh")
+        self.model = mujoco.MjModel.from_xml_string(_scene_xml(clean, width, height))
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._hand_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "hand")
-        self._hand_mesh = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MESH, "hand")
+        self._hands = {side: _HandMesh(mujoco, m, side, rest.shape[0])
+                       for side, (_, rest) in clean.items()}
+        self._rest = {side: rest for side, (_, rest) in clean.items()}
         self._table_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
-        adr, num = m.mesh_vertadr[self._hand_mesh], m.mesh_vertnum[self._hand_mesh]
-        if num != rest.shape[0]:
-            raise RuntimeError(
-                f"MuJoCo compiled the hand mesh to {num} vertices, expected {rest.shape[0]} "
-                "(unreferenced or duplicate vertices are dropped by MuJoCo; pass a clean mesh)"
-            )
-        self._vert_slice = slice(int(adr), int(adr + num))
-        nadr, nnum = m.mesh_normaladr[self._hand_mesh], m.mesh_normalnum[self._hand_mesh]
-        self._normal_slice = slice(int(nadr), int(nadr + nnum))
-        fadr, fnum = m.mesh_faceadr[self._hand_mesh], m.mesh_facenum[self._hand_mesh]
-        self._faces = np.asarray(m.mesh_face[fadr : fadr + fnum], dtype=np.int64)
-        facenormal = np.asarray(m.mesh_facenormal[fadr : fadr + fnum], dtype=np.int64)
-        # which vertex each stored normal belongs to (MuJoCo may store one normal per corner)
-        self._normal_vertex = np.zeros(int(nnum), dtype=np.int64)
-        self._normal_vertex[facenormal.reshape(-1)] = self._faces.reshape(-1)
-        # the vertices written per frame are world coordinates: put the geom frame at the origin
-        m.geom_pos[self._hand_geom] = 0.0
-        m.geom_quat[self._hand_geom] = (1.0, 0.0, 0.0, 0.0)
-        m.geom_rbound[self._hand_geom] = 10.0
         self._obj_body = {
             kind: m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"obj_{kind}")]
             for kind in PRIMITIVE_KINDS
@@ -179,7 +200,7 @@ class SyntheticScene:
             kind: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"obj_{kind}")
             for kind in PRIMITIVE_KINDS
         }
-        self._kind: str | None = None
+        self._kinds: list[str] | None = None
         try:
             self._renderer: Any = mujoco.Renderer(m, height, width)
         except mujoco.FatalError as err:
@@ -189,49 +210,67 @@ class SyntheticScene:
             ) from err
         self.width, self.height = width, height
 
-    def set_object(self, primitive: Primitive, *, rgba: tuple[float, ...]) -> None:
-        """Show ``primitive`` (hiding the other kinds) with colour ``rgba`` (4 floats in [0, 1])."""
-        if len(rgba) != 4:
-            raise ValueError(f"rgba must have 4 values, got {rgba!r}")
+    def set_objects(self, objects: Sequence[tuple[Primitive, tuple[float, ...]]]) -> None:
+        """Show ``objects`` (``(primitive, rgba)`` each, of distinct kinds; the others hidden)."""
+        kinds = [p.kind for p, _ in objects]
+        if len(set(kinds)) != len(kinds) or not kinds:
+            raise ValueError(f"the scene shows one object of each kind; got kinds {kinds}")
         for mocap in self._obj_body.values():
             self.data.mocap_pos[mocap] = _PARK
-        geom = self._obj_geom[primitive.kind]
-        self.model.geom_size[geom, : len(primitive.size)] = primitive.size
-        self.model.geom_rbound[geom] = primitive.radius_xy + primitive.half_height
-        self.model.geom_rgba[geom] = rgba
-        self._kind = primitive.kind
+        for primitive, rgba in objects:
+            if len(rgba) != 4:
+                raise ValueError(f"rgba must have 4 values, got {rgba!r}")
+            geom = self._obj_geom[primitive.kind]
+            self.model.geom_size[geom, : len(primitive.size)] = primitive.size
+            self.model.geom_rbound[geom] = primitive.radius_xy + primitive.half_height
+            self.model.geom_rgba[geom] = rgba
+        self._kinds = kinds
 
     def set_table_rgba(self, rgba: tuple[float, ...]) -> None:
         """Tint the table texture (``rgba`` multiplies the wood texture)."""
         self.model.geom_rgba[self._table_geom] = rgba
 
-    def render(self, hand_vertices: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
+    def render(self, hands: Mapping[str, np.ndarray], object_poses: Sequence[np.ndarray]
+               ) -> np.ndarray:
         """Render one egocentric frame.
 
         Args:
-            hand_vertices: float ``[V, 3]``: the posed hand mesh in the world frame.
-            object_pose: float ``[4, 4]``: world-from-object transform of the shown primitive.
+            hands: side -> float ``[V, 3]``, the posed hand mesh in the world frame; a hand of
+                the scene not given is hidden.
+            object_poses: float ``[4, 4]`` world-from-object per object of :meth:`set_objects`.
 
         Returns:
             uint8 ``[H, W, 3]``.
         """
-        if self._kind is None:
-            raise RuntimeError("SyntheticScene.render called before set_object")
+        if self._kinds is None:
+            raise RuntimeError("SyntheticScene.render called before set_objects")
+        if len(object_poses) != len(self._kinds):
+            raise ValueError(f"{len(object_poses)} object poses for the {len(self._kinds)} "
+                             f"objects shown ({self._kinds})")
+        unknown = set(hands) - set(self._hands)
+        if unknown:
+            raise ValueError(f"hands {sorted(unknown)} are not in the scene {sorted(self._hands)}")
         mj, m, d = self._mj, self.model, self.data
-        verts = np.asarray(hand_vertices, dtype=np.float64)
-        if verts.shape != (self._vert_slice.stop - self._vert_slice.start, 3):
-            raise ValueError(f"hand_vertices must have shape [V, 3], got {list(verts.shape)}")
-        m.mesh_vert[self._vert_slice] = verts
-        m.mesh_normal[self._normal_slice] = _vertex_normals(verts, self._faces)[self._normal_vertex]
-        mocap = self._obj_body[self._kind]
-        d.mocap_pos[mocap] = object_pose[:3, 3]
-        quat = np.zeros(4)
-        mj.mju_mat2Quat(quat, np.ascontiguousarray(object_pose[:3, :3], dtype=np.float64).ravel())
-        d.mocap_quat[mocap] = quat
+        ctx = self._renderer._mjr_context
+        for side, mesh in self._hands.items():
+            if side in hands:
+                verts = np.asarray(hands[side], dtype=np.float64)
+                if verts.shape != self._rest[side].shape:
+                    raise ValueError(f"{side} hand vertices must have shape "
+                                     f"{list(self._rest[side].shape)}, got {list(verts.shape)}")
+            else:  # absent: below the floor
+                verts = self._rest[side] + np.asarray(_PARK)
+            m.mesh_vert[mesh.vert] = verts
+            m.mesh_normal[mesh.normal] = _vertex_normals(verts, mesh.faces)[mesh.normal_vertex]
+            mj.mjr_uploadMesh(m, ctx, mesh.mesh)
+        for kind, pose in zip(self._kinds, object_poses):
+            mocap = self._obj_body[kind]
+            d.mocap_pos[mocap] = pose[:3, 3]
+            quat = np.zeros(4)
+            mj.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3], dtype=np.float64).ravel())
+            d.mocap_quat[mocap] = quat
         mj.mj_kinematics(m, d)
         mj.mj_camlight(m, d)
-        ctx = self._renderer._mjr_context
-        mj.mjr_uploadMesh(m, ctx, self._hand_mesh)
         self._renderer.update_scene(d, camera=EGO_CAMERA)
         return self._renderer.render().copy()
 

@@ -1,21 +1,35 @@
-"""The synthetic generator's task distribution: objects, verbs, instructions and motion scripts.
+"""The synthetic generator's task distribution: hands, objects, verbs, grasps and instructions.
 
-An episode is one right hand and one primitive object on the table. :func:`sample_episode_spec`
-draws the object (shape, size class, colour, placement), the verb and the hand's start pose;
-:func:`script_episode` turns a spec into per-frame hand poses (through keyframes, see
-:mod:`ttp_rl.data.synthetic_motion`) and object poses. Verbs:
+An episode is one or two hands and one primitive object on the table (``stack`` and ``insert``
+add a second, the target). :func:`sample_episode_spec` draws the acting hand (right 0.55, left
+0.3, both 0.15: the paper's H-Tac has both hands, the right stronger), the verb, the grasp, the
+object (shape, size class, colour, placement) and the hand's start pose;
+:mod:`ttp_rl.data.synthetic_scripts` turns a spec into per-frame hand and object poses. The verbs
+(:data:`VERBS`, led by ``grasp`` as the paper's instruction prefixes are) cover the paper's data
+and the ported tasks:
 
-- ``grasp``: reach, close the fingers on the object, hold, open, withdraw;
-- ``lift``: reach, grasp, lift 10-16 cm, hold;
-- ``move left`` / ``move right``: grasp, lift, carry 12-18 cm sideways, put down, release;
-- ``place``: grasp, lift, carry to the back of the table, put down, release;
-- ``push``: fingers behind the object, push it 8-14 cm forward, withdraw.
+================ ===================================================================== =======
+verb             motion                                                                 hands
+================ ===================================================================== =======
+``grasp``        grasp (by the object's size: pinch, tripod, top or power), hold, let go one
+``lift``         grasp, lift 10-16 cm, hold (two-handed: a large box between the palms) one/two
+``place``        grasp, carry to the back of the table, put down                        one
+``move``         grasp, carry 12-18 cm sideways, put down                               one
+``push``         fingers behind the object, push it 8-14 cm forward                     one
+``stack``        grasp, put it on top of the target object                              one
+``insert``       pinch a peg, lower it into the target (a box standing for a socket)   one
+``pour``         power-grasp, lift, tilt 70-100 deg and back, put down                  one
+``wipe``         power-grasp a box, press and slide it on the table (and ``erase``)    one
+``squeeze``      power-grasp, squeeze twice                                             one
+``pinch``        pinch, lift 3-5 cm, put back                                           one
+``peel``         two fingertips stroke the object's top three times                    one
+``fold``         pinch a flat box's far edge, lift and turn it toward the near side     one
+``hold``         the left hand holds the object, the right strokes its top             two
+================ ===================================================================== =======
 
-Grasps are found numerically: the open hand (palm down, the object under the middle finger's PIP
-joint) is lowered over the object until it would touch it or the table, then each finger curls
-until it touches (analytic signed distance), plus a small squeeze, so contacts concentrate on the
-distal segments and fingertips. The object follows the wrist rigidly while held (pushed: translated with the hand).
-Nothing is simulated; the scripts are kinematic and deterministic given the spec.
+A left-hand episode is drawn and scripted in the right hand's frame and mirrored (``x -> -x``):
+the table, the camera's view aside, is symmetric. Nothing is simulated; the scripts are
+kinematic and deterministic given the spec.
 """
 
 from __future__ import annotations
@@ -23,26 +37,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from ttp_rl.data.primitives import Primitive
-from ttp_rl.data.synthetic_motion import HandRig, Keyframe, interpolate_keyframes, orientation
 
-__all__ = [
-    "VERBS",
-    "SHAPES",
-    "COLOURS",
-    "EpisodeSpec",
-    "EpisodeMotion",
-    "sample_episode_spec",
-    "instruction",
-    "script_episode",
-]
+__all__ = ["VERBS", "SIDES", "SHAPES", "COLOURS", "EpisodeSpec", "sample_episode_spec",
+           "instruction"]
 
-#: verb -> sampling weight (grasp dominates, as in the paper's prefix statistics).
+#: verb -> sampling weight (``grasp`` leads, as in the paper's prefix statistics).
 VERBS: dict[str, float] = {
-    "grasp": 0.24, "lift": 0.2, "push": 0.16, "move left": 0.13, "move right": 0.13, "place": 0.14,
+    "grasp": 0.18, "lift": 0.1, "place": 0.07, "move": 0.08, "push": 0.07, "stack": 0.06,
+    "insert": 0.05, "pour": 0.06, "wipe": 0.05, "erase": 0.03, "squeeze": 0.05, "pinch": 0.05,
+    "peel": 0.05, "fold": 0.04, "hold": 0.06,
 }  # fmt: skip
+#: acting hand -> weight; "both" is drawn for the two-handed verbs (lift, hold) only.
+SIDES: dict[str, float] = {"right": 0.55, "left": 0.3, "both": 0.15}
+_TWO_HANDED = {"lift": "both", "hold": "both"}
 #: shape kind -> noun in the instruction.
 SHAPES: dict[str, str] = {"box": "box", "sphere": "ball", "cylinder": "cylinder", "capsule": "capsule"}
 #: colour name -> RGBA.
@@ -56,16 +65,23 @@ COLOURS: dict[str, tuple[float, float, float, float]] = {
     "orange": (0.98, 0.5, 0.05, 1.0),
     "cyan": (0.1, 0.8, 0.85, 1.0),
 }
-_OPEN_CURL = 0.05
-_TOUCH = 0.002  # m: a finger "touches" when its closest vertex is this close
-_SQUEEZE = 0.04  # extra curl after touching
+#: verbs whose object kind is fixed or restricted
+_KINDS = {"wipe": ("box",), "erase": ("box",), "fold": ("box",), "pour": ("cylinder", "capsule"),
+          "insert": ("cylinder", "capsule"), "peel": ("box", "capsule", "cylinder"),
+          "hold": ("box", "cylinder")}
 
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """Everything random about one episode (sampled by :func:`sample_episode_spec`)."""
+    """Everything random about one episode (sampled by :func:`sample_episode_spec`).
+
+    Positions are in the scene's frame for the right hand (a left-hand episode is mirrored when
+    scripted); ``side`` is the acting hand (``"both"``: a two-handed verb).
+    """
 
     verb: str
+    side: str
+    grasp: str
     shape: Primitive
     size_word: str
     colour: str
@@ -76,217 +92,135 @@ class EpisodeSpec:
     start_yaw: float
     start_curl: float
     approach_yaw: float
-    amount: float  # verb-specific distance (lift height, carry or push distance), m
+    amount: float  # verb-specific distance (m) or angle (rad, pour)
     reach_frames: int
+    direction: str = ""  # move: "left" / "right"
+    target: Primitive | None = None  # stack / insert: the object it goes on or into
+    target_xy: tuple[float, float] | None = None
+    target_colour: str | None = None
 
 
-@dataclass(frozen=True)
-class EpisodeMotion:
-    """A scripted episode: hand poses, object poses and MANO parameters per frame.
+def _shape(rng: np.random.Generator, kind: str, large: bool, verb: str) -> Primitive:
+    scale = rng.uniform(1.15, 1.45) if large else rng.uniform(0.8, 1.0)
+    if verb == "fold":  # a flat box: a folded cloth or sheet stand-in
+        return Primitive("box", (float(rng.uniform(0.03, 0.04)), float(rng.uniform(0.025, 0.035)),
+                                 float(rng.uniform(0.004, 0.008))))
+    if verb == "hold":  # tall, held by its side
+        if kind == "box":
+            return Primitive("box", (float(rng.uniform(0.03, 0.04)), float(rng.uniform(0.03, 0.04)),
+                                     float(rng.uniform(0.05, 0.065))))
+        return Primitive("cylinder", (float(rng.uniform(0.03, 0.035)),
+                                      float(rng.uniform(0.05, 0.065))))
+    if verb == "lift" and large:  # two-handed: a box as wide as the hands' span
+        return Primitive("box", (float(rng.uniform(0.05, 0.07)), float(rng.uniform(0.035, 0.05)),
+                                 float(rng.uniform(0.05, 0.065))))
+    if kind == "box":
+        return Primitive("box", tuple(float(s) for s in rng.uniform(0.02, 0.03, 3) * scale))
+    if kind == "sphere":
+        return Primitive("sphere", (float(rng.uniform(0.024, 0.03) * scale),))
+    if kind == "cylinder":
+        return Primitive("cylinder", (float(rng.uniform(0.02, 0.026) * scale),
+                                      float(rng.uniform(0.025, 0.04) * scale)))
+    return Primitive("capsule", (float(rng.uniform(0.018, 0.024) * scale),
+                                 float(rng.uniform(0.012, 0.02) * scale)))
 
-    Attributes:
-        position, rotation, curl: wrist ``[T, 3]``, hand frame ``[T, 3, 3]``, curls ``[T, 5]``.
-        object_pose: float ``[T, 4, 4]`` world-from-object.
-        vertices: float ``[T, 778, 3]``; keypoints: float ``[T, 21, 3]``.
-        mano: MANO parameters (``betas``, ``hand_pose``, ``global_orient``, ``transl``), ``[T, *]``.
-    """
 
-    position: np.ndarray
-    rotation: np.ndarray
-    curl: np.ndarray
-    object_pose: np.ndarray
-    vertices: torch.Tensor
-    keypoints: torch.Tensor
-    mano: dict[str, torch.Tensor]
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.position.shape[0])
+def _grasp_kind(rng: np.random.Generator, verb: str, side: str, large: bool) -> str:
+    if side == "both":
+        return "side"
+    if verb in ("pinch", "insert", "fold"):
+        return "pinch"
+    if verb in ("pour", "wipe", "erase", "squeeze"):
+        return "power"
+    if verb in ("push", "peel"):
+        return "none"
+    if large:
+        return ("power", "top")[int(rng.random() < 0.3)]
+    return ("pinch", "tripod", "top")[int(rng.choice(3, p=[0.4, 0.4, 0.2]))]
 
 
 def sample_episode_spec(rng: np.random.Generator) -> EpisodeSpec:
     """Draw one episode's spec from ``rng`` (deterministic for a seeded generator)."""
     verbs = list(VERBS)
-    verb = verbs[int(rng.choice(len(verbs), p=np.array(list(VERBS.values())) / sum(VERBS.values())))]
-    kind = list(SHAPES)[int(rng.integers(len(SHAPES)))]
-    large = bool(rng.random() < 0.5)
-    scale = rng.uniform(1.15, 1.45) if large else rng.uniform(0.8, 1.0)
-    if kind == "box":
-        size = tuple(float(s) for s in rng.uniform(0.02, 0.03, 3) * scale)
-    elif kind == "sphere":
-        size = (float(rng.uniform(0.024, 0.03) * scale),)
-    elif kind == "cylinder":
-        size = (float(rng.uniform(0.02, 0.026) * scale), float(rng.uniform(0.025, 0.04) * scale))
+    weights = np.array(list(VERBS.values()))
+    verb = verbs[int(rng.choice(len(verbs), p=weights / weights.sum()))]
+    if verb == "hold":
+        side = "both"
+    elif verb == "lift":
+        side = list(SIDES)[int(rng.choice(3, p=np.array(list(SIDES.values()))))]
     else:
-        size = (float(rng.uniform(0.018, 0.024) * scale), float(rng.uniform(0.012, 0.02) * scale))
+        side = ("right", "left")[int(rng.random() < SIDES["left"] / (1 - SIDES["both"]))]
+    two = side == "both"
+    kinds = _KINDS.get(verb, tuple(SHAPES))
+    kind = kinds[int(rng.integers(len(kinds)))]
+    large = True if two else bool(rng.random() < 0.5)
+    if verb in ("pinch", "insert"):
+        large = False
+    shape = _shape(rng, kind, large, verb)
+    grasp = _grasp_kind(rng, verb, side, large)
     colour = list(COLOURS)[int(rng.integers(len(COLOURS)))]
-    x_lo, x_hi = (-0.02, 0.14) if verb == "move left" else (-0.14, 0.02) if verb == "move right" else (-0.1, 0.1)
-    y_hi = 0.02 if verb == "place" else 0.0 if verb == "push" else 0.08
+    direction = ("left", "right")[int(rng.random() < 0.5)] if verb == "move" else ""
+    x_lo, x_hi = ((-0.02, 0.14) if direction == "left" else (-0.14, 0.02) if direction == "right"
+                  else (-0.02, 0.02) if two else (-0.1, 0.1))
+    y_hi = 0.02 if verb in ("place", "stack", "insert") else 0.0 if verb == "push" else 0.08
     xy = (float(rng.uniform(x_lo, x_hi)), float(rng.uniform(-0.08, y_hi)))
+    target = target_xy = target_colour = None
+    if verb in ("stack", "insert"):  # the target: a box, or a cylinder under a box (one a kind)
+        height = float(rng.uniform(0.02, 0.03))
+        target = (Primitive("cylinder", (0.035, height)) if kind == "box"
+                  else Primitive("box", (0.035, 0.035, height)))
+        target_xy = (xy[0] + float(rng.uniform(-0.04, 0.04)),
+                     xy[1] + float(rng.uniform(0.12, 0.16)))
+        target_colour = list(COLOURS)[int(rng.integers(len(COLOURS)))]
     tint = rng.uniform(0.75, 1.0, 3)
-    amount = {"lift": (0.1, 0.16), "move left": (0.12, 0.18), "move right": (0.12, 0.18),
-              "place": (0.14, 0.2), "push": (0.08, 0.14), "grasp": (0.06, 0.09)}[verb]  # fmt: skip
+    amount = {"lift": (0.1, 0.16), "move": (0.12, 0.18), "place": (0.14, 0.2), "push": (0.08, 0.14),
+              "grasp": (0.06, 0.09), "pour": (1.2, 1.75), "wipe": (0.04, 0.07),
+              "erase": (0.04, 0.07), "pinch": (0.03, 0.05), "peel": (0.05, 0.07),
+              "fold": (0.05, 0.07), "hold": (0.03, 0.05)}.get(verb, (0.06, 0.09))  # fmt: skip
     return EpisodeSpec(
-        verb=verb,
-        shape=Primitive(kind, size),
-        size_word="large" if large else "small",
-        colour=colour,
-        object_xy=xy,
-        object_yaw=float(rng.uniform(-np.pi, np.pi)) if kind == "box" else 0.0,
+        verb=verb, side=side, grasp=grasp, shape=shape,
+        size_word="large" if large else "small", colour=colour, object_xy=xy,
+        object_yaw=float(rng.uniform(-np.pi, np.pi)) if kind == "box" and not two
+        and verb not in ("wipe", "erase", "fold") else 0.0,
         table_rgba=(float(tint[0]), float(tint[1]), float(tint[2]), 1.0),
-        start_position=(
-            float(rng.uniform(0.06, 0.2)), float(rng.uniform(-0.3, -0.2)), float(rng.uniform(0.1, 0.18))
-        ),
-        start_yaw=float(rng.uniform(-0.4, 0.2)),
-        start_curl=float(rng.uniform(0.15, 0.4)),
-        approach_yaw=float(rng.uniform(-0.25, 0.25)),
-        amount=float(rng.uniform(*amount)),
-        reach_frames=int(rng.integers(12, 17)),
-    )
+        start_position=(float(rng.uniform(0.06, 0.2)), float(rng.uniform(-0.3, -0.2)),
+                        float(rng.uniform(0.1, 0.18))),
+        start_yaw=float(rng.uniform(-0.4, 0.2)), start_curl=float(rng.uniform(0.15, 0.4)),
+        approach_yaw=float(rng.uniform(-0.25, 0.25)), amount=float(rng.uniform(*amount)),
+        reach_frames=int(rng.integers(12, 17)), direction=direction, target=target,
+        target_xy=target_xy, target_colour=target_colour,
+    )  # fmt: skip
 
 
 def instruction(spec: EpisodeSpec) -> str:
-    """The episode's language instruction, naming the verb, size, colour and shape."""
+    """The episode's language instruction, led by its verb, naming the object (and hands)."""
     noun = f"{spec.size_word} {spec.colour} {SHAPES[spec.shape.kind]}"
-    if spec.verb == "move left":
-        return f"move the {noun} to the left"
-    if spec.verb == "move right":
-        return f"move the {noun} to the right"
+    hand = f" with the {spec.side} hand" if spec.side != "both" and spec.verb in (
+        "grasp", "pinch", "squeeze") else ""  # fmt: skip
+    target = (f"{spec.target_colour} {SHAPES[spec.target.kind]}" if spec.target is not None
+              else "")
+    if spec.verb == "move":  # a left-hand episode is the mirror image of its script
+        way = spec.direction if spec.side != "left" else {"left": "right", "right": "left"}[
+            spec.direction]
+        return f"move the {noun} to the {way}"
     if spec.verb == "place":
         return f"place the {noun} at the back of the table"
     if spec.verb == "push":
         return f"push the {noun} forward"
-    return f"{spec.verb} the {noun}"
-
-
-def _object_pose(spec: EpisodeSpec) -> np.ndarray:
-    pose = np.eye(4)
-    c, s = np.cos(spec.object_yaw), np.sin(spec.object_yaw)
-    pose[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    pose[:3, 3] = (spec.object_xy[0], spec.object_xy[1], spec.shape.half_height)
-    return pose
-
-
-def _world_sd(shape: Primitive, pose: np.ndarray, vertices: torch.Tensor) -> torch.Tensor:
-    """Signed distance ``[N, V]`` of vertices ``[N, V, 3]`` to the object at ``pose``."""
-    rot = torch.as_tensor(pose[:3, :3], dtype=vertices.dtype)
-    local = (vertices - torch.as_tensor(pose[:3, 3], dtype=vertices.dtype)) @ rot  # [N, V, 3]
-    return shape.signed_distance(local)
-
-
-def _first_clear(
-    rig: HandRig, spec: EpisodeSpec, pose: np.ndarray, rotation: np.ndarray, start: np.ndarray,
-    curl: np.ndarray, *, along: np.ndarray, span: float, check_object: bool = True,
-) -> np.ndarray:
-    """The first wrist position ``start + s * along`` (``s`` from 0 to ``span``) at which the hand
-    touches neither the table nor (if ``check_object``) the object."""
-    s = np.linspace(0.0, span, 48)
-    pos = start[None] + s[:, None] * along[None]  # [48, 3]
-    # a rigid shift of the wrist moves every vertex by the same offset: pose once, then shift
-    verts0, _, _ = rig.pose(start[None], rotation[None], curl[None])  # [1, 778, 3]
-    verts = verts0 + torch.as_tensor(pos - start, dtype=verts0.dtype)[:, None]  # [48, 778, 3]
-    clear = verts[..., 2].amin(dim=1) > 0.004  # [48]
-    if check_object:
-        clear &= _world_sd(spec.shape, pose, verts).amin(dim=1) > 0.004
-    clear_np = clear.numpy()
-    return pos[int(np.argmax(clear_np))] if clear_np.any() else pos[-1]
-
-
-def _close_fingers(rig: HandRig, spec, pose, position, rotation) -> np.ndarray:
-    """Per-finger curls ``[5]``: curl until touching the object (+ squeeze) or the table."""
-    levels = np.linspace(_OPEN_CURL, 1.0, 20)
-    n = len(levels)
-    curl = np.repeat(levels[:, None], 5, 1)  # [20, 5]
-    verts, _, _ = rig.pose(np.repeat(position[None], n, 0), np.repeat(rotation[None], n, 0), curl)
-    sd = _world_sd(spec.shape, pose, verts).numpy()  # [20, 778]
-    z = verts[..., 2].numpy()
-    out = np.zeros(5)
-    for f in range(5):
-        mask = rig.finger_vertices[f]
-        touch = sd[:, mask].min(axis=1) < _TOUCH
-        blocked = z[:, mask].min(axis=1) < 0.002
-        limit = levels[max(int(np.argmax(blocked)) - 1, 0)] if blocked.any() else 1.0
-        if touch.any() and (not blocked.any() or np.argmax(touch) < np.argmax(blocked)):
-            out[f] = min(levels[int(np.argmax(touch))] + _SQUEEZE, limit)
-        else:
-            out[f] = min(0.7, limit)
-    return out
-
-
-def script_episode(spec: EpisodeSpec, rig: HandRig) -> EpisodeMotion:
-    """Script the hand and object motion of ``spec`` (see the module docstring)."""
-    obj0 = _object_pose(spec)
-    top = np.array([obj0[0, 3], obj0[1, 3], 2 * spec.shape.half_height])
-    start_rot = orientation(
-        (np.sin(spec.start_yaw), np.cos(spec.start_yaw), 0.25), (-0.3, 0.0, -1.0)
-    )
-    start = Keyframe(0, np.array(spec.start_position), start_rot, np.full(5, spec.start_curl))
-    yaw = spec.approach_yaw
-    r = spec.reach_frames
-    open_curl = np.full(5, _OPEN_CURL)
-    if spec.verb == "push":
-        rot = orientation((0.45 * np.sin(yaw), 0.45 * np.cos(yaw), -1.0), (np.sin(yaw), np.cos(yaw), 0.45))
-        curl = open_curl + 0.15
-        direction = np.array([np.sin(yaw), np.cos(yaw), 0.0])
-        guess = np.array([top[0], top[1], max(spec.shape.half_height, 0.03)]) - rig.palm_offset(rot)
-        # rise until clear of the table, then back off (against the push) until clear of the object
-        base = _first_clear(rig, spec, obj0, rot, guess - np.array([0.0, 0.0, 0.04]), curl,
-                            along=np.array([0.0, 0.0, 1.0]), span=0.12, check_object=False)
-        back = _first_clear(rig, spec, obj0, rot, base, curl, along=-direction, span=0.2)
-        touch = back + 0.006 * direction
-        d = spec.amount * direction
-        keys = [
-            start,
-            Keyframe(r, back - 0.05 * direction + np.array([0.0, 0.0, 0.03]), rot, curl),
-            Keyframe(r + 5, touch, rot, curl),
-            Keyframe(r + 19, touch + d, rot, curl),
-            Keyframe(r + 26, touch + d + np.array([0.0, -0.08, 0.06]), rot, open_curl),
-        ]
-        grab, release, follow = r + 5, r + 19, "translate"
-        end = r + 29
-    else:
-        rot = orientation((0.98 * np.sin(yaw), 0.98 * np.cos(yaw), -0.2), (0.0, 0.0, -1.0))
-        above = top - rig.palm_offset(rot, grasp=True)
-        grasp_pos = _first_clear(rig, spec, obj0, rot, above + np.array([0.0, 0.0, -0.04]),
-                                 open_curl, along=np.array([0.0, 0.0, 1.0]), span=0.14)
-        closed = _close_fingers(rig, spec, obj0, grasp_pos, rot)
-        pre = grasp_pos + np.array([0.0, 0.0, 0.06])
-        c = r + 11  # fingers closed
-        keys = [start, Keyframe(r, pre, rot, open_curl), Keyframe(r + 6, grasp_pos, rot, open_curl),
-                Keyframe(c, grasp_pos, rot, closed)]
-        up = np.array([0.0, 0.0, 1.0])
-        if spec.verb == "grasp":
-            keys += [Keyframe(c + 4, grasp_pos + 0.01 * up, rot, closed),
-                     Keyframe(c + 8, grasp_pos, rot, closed),
-                     Keyframe(c + 12, grasp_pos, rot, open_curl),
-                     Keyframe(c + 20, grasp_pos + spec.amount * up, rot, open_curl)]
-            release, end = c + 8, c + 22  # let go once the object is back on the table
-        elif spec.verb == "lift":
-            keys += [Keyframe(c + 12, grasp_pos + spec.amount * up, rot, closed),
-                     Keyframe(c + 16, grasp_pos + (spec.amount + 0.01) * up, rot, closed)]
-            release, end = c + 100, c + 19
-        else:
-            if spec.verb == "place":
-                d = np.array([0.0, spec.amount, 0.0])
-            else:
-                d = np.array([-spec.amount if spec.verb == "move left" else spec.amount, 0.0, 0.0])
-            keys += [Keyframe(c + 6, grasp_pos + 0.06 * up, rot, closed),
-                     Keyframe(c + 17, grasp_pos + d + 0.06 * up, rot, closed),
-                     Keyframe(c + 23, grasp_pos + d, rot, closed),
-                     Keyframe(c + 27, grasp_pos + d, rot, open_curl),
-                     Keyframe(c + 33, grasp_pos + d + 0.09 * up, rot, open_curl)]
-            release, end = c + 23, c + 35  # let go once the object is back on the table
-        grab, follow = c - 1, "rigid"
-    num_frames = end
-    position, rotation, curl_t = interpolate_keyframes(keys, num_frames)
-    verts, kps, mano = rig.pose(position, rotation, curl_t)
-    object_pose = np.repeat(obj0[None], num_frames, 0)
-    hand = np.repeat(np.eye(4)[None], num_frames, 0)  # world-from-hand per frame
-    hand[:, :3, :3], hand[:, :3, 3] = rotation, position
-    for t in range(grab, min(release, num_frames - 1) + 1):
-        if follow == "rigid":
-            object_pose[t] = hand[t] @ np.linalg.inv(hand[grab]) @ obj0
-        else:
-            object_pose[t, :3, 3] = obj0[:3, 3] + (position[t] - position[grab]) * np.array([1, 1, 0])
-    object_pose[min(release, num_frames - 1) + 1 :] = object_pose[min(release, num_frames - 1)]
-    return EpisodeMotion(position, rotation, curl_t, object_pose, verts, kps, mano)
+    if spec.verb == "stack":
+        return f"stack the {noun} on the {target}"
+    if spec.verb == "insert":
+        return f"insert the {noun} into the {target}"
+    if spec.verb == "pour":
+        return f"pour from the {noun}"
+    if spec.verb in ("wipe", "erase"):
+        return f"{spec.verb} the table with the {noun}"
+    if spec.verb == "peel":
+        return f"peel the {noun}"
+    if spec.verb == "fold":
+        return f"fold the {spec.colour} sheet"
+    if spec.verb == "hold":
+        return f"hold the {noun} and wipe it"  # the left hand holds, the right wipes
+    if spec.verb == "lift" and spec.side == "both":
+        return f"lift the {noun} with both hands"
+    return f"{spec.verb} the {noun}{hand}"
