@@ -73,13 +73,15 @@ def cell_overrides(cfg: DictConfig, variant: str, fraction: float) -> list[str]:
     return out
 
 
-def data_identity(cfg: DictConfig) -> str:
-    """What the cells train on: the ``data.path`` of ``pretrain`` overrides, else the embedded
-    default dataset's version (:data:`ttp_rl.data.synthetic.DEFAULT_VERSION`)."""
-    from ttp_rl.data.synthetic import DEFAULT_VERSION
+def data_identity(pretrain_cfg: DictConfig) -> str:
+    """What the cells train on, from pretrain_bc's composed config: its ``data.path``, else the
+    embedded corpus's name (:func:`ttp_rl.data.corpus.corpus_name` of ``data.mix``: a new
+    corpus version is new cells)."""
+    from ttp_rl.data.corpus import corpus_name
 
-    paths = [str(o).split("=", 1)[1] for o in cfg.pretrain if str(o).startswith("data.path=")]
-    return paths[-1] if paths else f"default:{DEFAULT_VERSION}"
+    if pretrain_cfg.data.path is not None:
+        return str(pretrain_cfg.data.path)
+    return f"corpus:{corpus_name(dict(pretrain_cfg.data.mix))}"
 
 
 def run(cfg: DictConfig) -> dict:
@@ -99,8 +101,10 @@ def run(cfg: DictConfig) -> dict:
     def parse(cell):
         return cell.task, float(cell.policy.removeprefix("data"))
 
-    def settings(cell) -> dict:  # the default dataset's version too: a new corpus is new cells
-        return {"overrides": cell_overrides(cfg, *parse(cell)), "data": data_identity(cfg)}
+    data = data_identity(compose("pretrain_bc", overrides=[str(o) for o in cfg.pretrain]))
+
+    def settings(cell) -> dict:  # the corpus's name too: a new corpus is new cells
+        return {"overrides": cell_overrides(cfg, *parse(cell)), "data": data}
 
     def compute(cell, folder: Path) -> dict:
         variant, fraction = parse(cell)
@@ -123,7 +127,7 @@ def run(cfg: DictConfig) -> dict:
         "seeds": [int(s) for s in cfg.seeds], "test_fraction": float(cfg.test_fraction),
         "steps": int(cfg.ablate.quick_budget.steps if cfg.ablate.quick else cfg.steps),
         "quick": bool(cfg.ablate.quick), "pretrain": [str(o) for o in cfg.pretrain],
-        "data": data_identity(cfg), "cells": completeness(cells, missing),
+        "data": data, "cells": completeness(cells, missing),
         "machine": cpu_info()})
     paths = write_ablation_report(report, cfg.out_dir)
     sys.stdout.write(json.dumps({k: str(v) for k, v in paths.items()}) + "\n")

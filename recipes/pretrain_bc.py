@@ -51,10 +51,10 @@ MOTION_KEYS = ("mpjpe", "pa_mpjpe", "mpjae", "pa_mpjae", "mpjpe_hold", "tactile_
 
 
 def _dataset_root(cfg: DictConfig) -> Path:
-    from ttp_rl.data.synthetic import ensure_default_dataset
+    from ttp_rl.data.corpus import ensure_corpus
 
-    if cfg.data.path is None:
-        return ensure_default_dataset(cfg.data.cache_dir)
+    if cfg.data.path is None:  # the embedded corpus of data.mix
+        return ensure_corpus(dict(cfg.data.mix), cache_dir=cfg.data.cache_dir)
     return checked_dataset(cfg.data)
 
 

@@ -25,8 +25,13 @@ model:
   vlm_path: null           # local InternVL-3.5 checkpoint when understanding=internvl
 
 data:
-  path: null           # a LeRobot-format dataset folder; null: the embedded default dataset
-  cache_dir: null      # where the default dataset is generated (null: $TTP_RL_CACHE or ~/.cache/ttp_rl)
+  path: null           # a LeRobot-format dataset folder; null: the embedded corpus of data.mix
+  # the embedded corpus (ttp_rl/data/corpus.py): episodes per part, generated once into cache_dir:
+  # human (the synthetic H-Tac-like data, both hands) and sim (scripted ManiSkill robot episodes,
+  # their contact patches projected onto MANO as InternData-Tac's); {human: 200, sim: 0}: the
+  # human part alone
+  mix: {human: 200, sim: 24}
+  cache_dir: null      # where the corpus is generated (null: $TTP_RL_CACHE or ~/.cache/ttp_rl)
   # a data.path in a robot's native units (LeRobot's own datasets): its embodiment (a registered
   # name or an embodiment file, .yaml) and hand -> native tactile feature; mapped on the fly
   embodiment: null

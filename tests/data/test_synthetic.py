@@ -157,3 +157,30 @@ def test_worker_processes_write_the_same_dataset(tmp_path):
         video = lf.image_feature("ego")
         diff = one.frames_numpy(ep, video).astype(np.int16) - two.frames_numpy(ep, video)
         assert np.abs(diff).mean() < 2.0
+
+
+def test_the_corpus_touches_every_finger_and_the_palm_of_both_hands():
+    """The human part's contact statistics over 60 episodes (seed 0): every finger and the palm
+    of both hands touched, fingertips above the palm; the verbs led by grasp."""
+    from collections import Counter
+
+    from ttp_rl.data.stats import DatasetStats, instruction_prefix, region_means
+
+    total, count, prefixes, frames = np.zeros((2, 351)), np.zeros(2, np.int64), Counter(), 0
+    with SyntheticGenerator(seed=0, image_size=16) as gen:
+        for i in range(60):
+            ep = gen.episode(i)
+            avail = ep.frames[lf.TACTILE_AVAILABLE]  # [T, 2]
+            for h, hand in enumerate(HAND_NAMES):
+                total[h] += ep.frames[lf.TACTILE_BY_HAND[hand]][avail[:, h]].sum(axis=0)
+                count[h] += int(avail[:, h].sum())
+            prefixes[instruction_prefix(ep.task)] += 1
+            frames += len(avail)
+    stats = DatasetStats(total / count[:, None], count, frames, 60, prefixes)
+    means = region_means(stats)
+    for hand in ("left", "right"):
+        assert all(means[hand][g] > 0 for g in ("thumb", "index", "middle", "ring", "little",
+                                                 "palm")), (hand, means[hand])
+        assert means[hand]["fingertips"] > means[hand]["palm"], (hand, means[hand])
+    assert count[RIGHT] > count[LEFT] > 0  # both hands, the right stronger
+    assert prefixes.most_common(1)[0][0] == "grasp" and len(prefixes) >= 8, prefixes

@@ -62,6 +62,7 @@ __all__ = [
     "DEFAULT_IMAGE_SIZE",
     "SyntheticEpisode",
     "SyntheticGenerator",
+    "synthetic_episodes",
     "generate_dataset",
     "default_cache_dir",
     "ensure_default_dataset",
@@ -253,8 +254,9 @@ def _worker_episode(index: int) -> tuple[dict[str, np.ndarray], str]:
     return ep.frames, ep.task
 
 
-def _episodes(*, episodes: int, seed: int, image_size: int, workers: int):
-    """Yield ``(frames, task)`` of episodes ``0..episodes-1`` in order."""
+def synthetic_episodes(*, episodes: int, seed: int, image_size: int, workers: int):
+    """Yield ``(frames, task)`` of episodes ``0..episodes-1`` in order (``workers`` > 1:
+    generated in that many spawned processes)."""
     if workers <= 1:
         with SyntheticGenerator(seed=seed, image_size=image_size) as gen:
             for i in range(episodes):
@@ -301,7 +303,8 @@ def generate_dataset(
     start = time.perf_counter()
     writer = LeRobotWriter(out, fps=fps, features=_features(image_size), embodiment=EMBODIMENT,
                            overwrite=overwrite)  # fmt: skip
-    stream = _episodes(episodes=episodes, seed=seed, image_size=image_size, workers=workers)
+    stream = synthetic_episodes(episodes=episodes, seed=seed, image_size=image_size,
+                                workers=workers)
     with Progress(f"generating {episodes} synthetic episodes", total=episodes,
                   unit="episode") as bar:
         for frames, task in stream:
