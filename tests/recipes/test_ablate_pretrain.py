@@ -31,10 +31,16 @@ def test_the_cells_are_the_variants_then_the_data_scaling():
     ov = ablate_pretrain.cell_overrides(_compose(), "no_mpg", 0.25)
     assert "model.mpg=false" in ov and "model.tactile_expert=true" in ov
     assert "data.fraction=0.25" in ov and "train.time_budget_s=null" in ov
-    from ttp_rl.data.synthetic import DEFAULT_VERSION
+    from hydra import compose, initialize_config_dir
 
-    assert ablate_pretrain.data_identity(_compose()) == f"default:{DEFAULT_VERSION}"
-    assert ablate_pretrain.data_identity(_compose("pretrain=['data.path=/my/data']")) == "/my/data"
+    from ttp_rl.data.corpus import DEFAULT_MIX, corpus_name
+
+    with initialize_config_dir(str(ablate_pretrain.CONFIG_DIR), version_base=None):
+        default, mine = compose("pretrain_bc"), compose("pretrain_bc", ["data.path=/my/data"])
+        human = compose("pretrain_bc", ["data.mix.sim=0"])
+    assert ablate_pretrain.data_identity(default) == f"corpus:{corpus_name(DEFAULT_MIX)}"
+    assert ablate_pretrain.data_identity(mine) == "/my/data"
+    assert ablate_pretrain.data_identity(human) != ablate_pretrain.data_identity(default)
     with pytest.raises(SystemExit, match=r"unknown variants \['no_vision'\]"):
         ablate_pretrain.cells_of(_compose("variants=[full,no_vision]"))
 
