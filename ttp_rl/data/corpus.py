@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -110,7 +109,7 @@ def ensure_corpus(mix: Mapping[str, int] | None = None, *, seed: int = 0,
     :func:`ttp_rl.data.synthetic.default_cache_dir`), generated on first use into a temporary
     sibling renamed into place (a crash leaves no half corpus under the final name)."""
     from ttp_rl.data import lerobot_format as lf
-    from ttp_rl.data.staging import staging_dir
+    from ttp_rl.data.staging import publish, staging_dir
     from ttp_rl.data.synthetic import DEFAULT_VERSION, default_cache_dir, ensure_default_dataset
 
     mix = DEFAULT_MIX if mix is None else mix
@@ -128,11 +127,4 @@ def ensure_corpus(mix: Mapping[str, int] | None = None, *, seed: int = 0,
     tmp = staging_dir(final)
     log.info("generating the pre-training corpus %s into %s (first use)", dict(mix), final)
     generate_corpus(tmp, mix=mix, seed=seed)
-    try:
-        os.rename(tmp, final)
-    except OSError:
-        if (final / lf.INFO_PATH).exists():  # another process finished first: use its copy
-            shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            raise
-    return final
+    return publish(tmp, final, marker=lf.INFO_PATH)  # another writer's copy wins a race

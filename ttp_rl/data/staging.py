@@ -18,7 +18,7 @@ import os
 import shutil
 from pathlib import Path
 
-__all__ = ["staging_dir", "stale_staging_dirs"]
+__all__ = ["staging_dir", "stale_staging_dirs", "publish"]
 
 log = logging.getLogger(__name__)
 
@@ -60,3 +60,18 @@ def staging_dir(final: str | os.PathLike) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     return tmp
+
+
+def publish(tmp: str | os.PathLike, final: str | os.PathLike, *, marker: str) -> Path:
+    """Rename the complete staging folder ``tmp`` to ``final``; when another process published
+    ``final`` first (it holds ``marker``, e.g. ``meta/info.json``), drop ``tmp`` and use that
+    copy. Returns ``final``."""
+    tmp, final = Path(tmp), Path(final)
+    try:
+        os.rename(tmp, final)
+    except OSError:
+        if (final / marker).exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            raise
+    return final

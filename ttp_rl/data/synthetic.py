@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +46,7 @@ import torch
 
 from ttp_rl.data import lerobot_format as lf
 from ttp_rl.data.hoi_tac import DEFAULT_CONTACT_THRESHOLD, vertex_contacts
-from ttp_rl.data.staging import staging_dir
+from ttp_rl.data.staging import publish, staging_dir
 from ttp_rl.data.synthetic_tasks import COLOURS, EpisodeSpec, instruction, sample_episode_spec
 from ttp_rl.keys import ACTION_DIM, HAND_NAMES, NUM_HANDS, NUM_TAXELS
 from ttp_rl.progress import Progress
@@ -348,14 +347,7 @@ def ensure_default_dataset(cache_dir: str | os.PathLike | None = None) -> Path:
     tmp = staging_dir(final)  # renamed into place once complete
     log.info("generating the default synthetic dataset into %s (first use)", final)
     generate_dataset(tmp, episodes=DEFAULT_EPISODES, seed=DEFAULT_SEED)
-    try:
-        os.rename(tmp, final)
-    except OSError:
-        if (final / lf.INFO_PATH).exists():  # another process finished first: use its copy
-            shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            raise
-    return final
+    return publish(tmp, final, marker=lf.INFO_PATH)  # another writer's copy wins a race
 
 
 def main(argv: list[str] | None = None) -> int:
