@@ -282,6 +282,7 @@ def run(cfg: DictConfig) -> dict:
                        batches=batches, total_steps=sized.steps, dist_info=info,
                        grad_clip=t.grad_clip, autocast_dtype=bf16, run_dir=run_dir,
                        log_every=t.log_every, logger=logger, extra_tensors=lambda: extra,
+                       check_finite_every_step=t.check_finite_every_step,
                        extra_state={"config": OmegaConf.to_container(cfg, resolve=True),
                                     "ttp_config": dataclasses.asdict(config),
                                     ACTOR_STATE_KEY: actor})

@@ -297,6 +297,7 @@ def run(cfg: DictConfig) -> dict:
             extra_state={"model": saved_model, "config": OmegaConf.to_container(cfg, resolve=True),
                          "ttp_config": dataclasses.asdict(config), "budget": sized.as_dict()},
             check_compatible=check_compatible, find_unused_parameters=t.find_unused_parameters,
+            check_finite_every_step=t.check_finite_every_step,
         )
     except TrainingDiverged as e:
         raise SystemExit(f"training stopped: {e}") from None

@@ -65,6 +65,7 @@ train:
   lambda_act: 1.0
   lambda_tac: 1.0
   log_every: 25
+  check_finite_every_step: false  # true: read the loss back every step (a host sync; debug)
 
 eval:
   episodes_per_split: ${task.eval_episodes}

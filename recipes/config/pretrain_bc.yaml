@@ -74,6 +74,7 @@ train:
   lambda_act: 1.0
   lambda_tac: 1.0
   log_every: 10
+  check_finite_every_step: false  # true: read the loss back every step (a host sync; debug)
   eval_every: 0        # 0: validate at step 0 and at the end only (each ~20 s with eval.num_samples=5)
   checkpoint_every: 100
   find_unused_parameters: true  # DDP: MPG's anchor projections get no gradient (stop-grad on g),

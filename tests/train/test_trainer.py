@@ -83,7 +83,10 @@ def test_resume_after_kill_is_exact(tmp_path):
         assert torch.equal(a, b)
 
 
-def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
+@pytest.mark.parametrize("every_step", [False, True])
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, every_step):
+    """By default the first non-finite loss is recorded on the device and read where the host
+    syncs anyway (here the step-8 checkpoint); every_step reads it at once and names its terms."""
     net, loss, opt, sched = _setup()
     x, y = _data()
 
@@ -92,7 +95,9 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
             yy = y[idx] * (float("nan") if i == 5 else 1.0)
             yield TensorDict({"x": x[idx], "y": yy}, batch_size=[8])
 
-    with pytest.raises(TrainingDiverged, match=r"non-finite loss at step 6.*step_00000004"):
+    with pytest.raises(TrainingDiverged, match=r"non-finite loss at step 6.*step_00000004") as e:
         train(model=net, loss_module=loss, optimizer=opt, scheduler=sched, batches=batches,
-              total_steps=12, run_dir=tmp_path, checkpoint_every=4, progress=False)
+              total_steps=12, run_dir=tmp_path, checkpoint_every=4, progress=False,
+              check_finite_every_step=every_step)
     assert sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*")) == ["step_00000004"]
+    assert ("=nan" in str(e.value)) == every_step  # the failing step's terms, when read at once

@@ -122,6 +122,7 @@ def train(
     progress: bool = True,
     ddp: bool | None = None,
     find_unused_parameters: bool = False,
+    check_finite_every_step: bool = False,
 ) -> TrainResult:
     """Optimise ``loss_module`` for ``total_steps`` steps.
 
@@ -138,6 +139,11 @@ def train(
         grad_clip: max global gradient norm (None: no clipping).
         autocast_dtype: ``torch.bfloat16`` for bf16 autocast (the fast path on AMX CPUs and GPUs).
         run_dir: where ``checkpoints/`` go (None: no checkpoints).
+        check_finite_every_step: read the loss back every step to stop at the first non-finite
+            one (a host sync a step: a debug switch). By default the step keeps a device-side
+            record of the first non-finite loss, read only where the host syncs anyway (a logged
+            step, an evaluation, a checkpoint, the end); a diverged run raises there, naming that
+            step, and saves nothing after it.
         checkpoint_every: steps between checkpoints (0: only the final one).
         eval_every / evaluate: ``evaluate(step)`` is called at step 0 (fresh runs only), every
             ``eval_every`` steps and at the end, on the main rank; its dict goes to the logger.
@@ -221,6 +227,20 @@ def train(
             extra_tensors=extra_tensors() if extra_tensors is not None else None, state=state,
         )
 
+    first_bad = torch.zeros((), dtype=torch.long, device=device)
+
+    def raise_if_diverged(terms, at: int | None = None) -> None:
+        """Read the device-side record of the first non-finite loss (a host sync); ``terms``:
+        the loss terms of step ``at``, named in the error when that step is the first bad one."""
+        bad = int(first_bad)
+        if bad:
+            where = result.last_checkpoint or "none written yet"
+            now = ("" if terms is None or bad != at
+                   else ": " + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items()))
+            raise TrainingDiverged(
+                f"non-finite loss at step {bad}{now}; the last good checkpoint is {where} "
+                f"(nothing was saved after the failure)")
+
     if step == 0:
         run_eval(0)
     bar = None
@@ -236,13 +256,11 @@ def train(
             optimizer.zero_grad(set_to_none=True)
             with _autocast(device, autocast_dtype):
                 total, terms = forward(batch)
-            if not bool(torch.isfinite(total)):
-                where = result.last_checkpoint or "none written yet"
-                raise TrainingDiverged(
-                    f"non-finite loss at step {step + 1}: "
-                    + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
-                    + f"; the last good checkpoint is {where} (nothing was saved after the failure)"
-                )
+            # [] long on the device: the first step whose loss was not finite (0: none); no sync
+            first_bad = torch.where((first_bad == 0) & ~torch.isfinite(total.detach()),
+                                    step + 1, first_bad)
+            if check_finite_every_step:
+                raise_if_diverged(terms, step + 1)
             total.backward()
             grad_norm = (
                 torch.nn.utils.clip_grad_norm_(params, grad_clip) if grad_clip is not None else None
@@ -253,6 +271,7 @@ def train(
             step += 1
             window_n += batch.batch_size[0] * dist_info.world_size
             if step % log_every == 0 or step == total_steps:
+                raise_if_diverged(terms, step)
                 terms = {k: all_reduce_mean(v, dist_info) for k, v in terms.items()}
                 now = time.perf_counter()
                 row = {"step": step, **{k: v.item() for k, v in terms.items()},
@@ -272,10 +291,13 @@ def train(
             if bar is not None:
                 bar.update(1)
             if eval_every and step % eval_every == 0 and step != total_steps:
+                raise_if_diverged(terms, step)
                 run_eval(step)
             if checkpoint_every and step % checkpoint_every == 0 and step != total_steps:
+                raise_if_diverged(terms, step)
                 save(step)
     if result.resumed_from != total_steps:
+        raise_if_diverged(None)
         run_eval(total_steps)
         save(total_steps)
     result.steps = step
