@@ -54,6 +54,8 @@ def test_a_killed_suite_resumes_without_recomputing_finished_cells(tmp_path):
     assert records[1]["seed"] == 0 and records[0]["seed"] is None
     on_disk = json.loads((tmp_path / "A/ttp-seed1/cell.json").read_text())
     assert on_disk["key"] == cell_key(Cell("A", "ttp", 1), {"episodes": 5})
+    rev = on_disk["code"]["revision"]  # the code that made it (None outside a git checkout)
+    assert rev is None or len(rev) == 40
 
 
 def test_a_cell_cached_with_other_settings_is_refused_naming_both(tmp_path):

@@ -28,7 +28,7 @@ from pathlib import Path
 from ttp_rl.progress import Progress
 
 __all__ = ["UNTRAINED", "Cell", "CellStore", "CellMismatch", "cell_key", "make_cells",
-           "finished_records", "completeness", "run_cells"]
+           "finished_records", "completeness", "code_revision", "run_cells"]
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +82,23 @@ def make_cells(tasks: Sequence[str], policies: Sequence[str],
     return cells
 
 
+def code_revision() -> dict:
+    """``{"revision", "dirty"}`` of the git checkout ttp_rl runs from (``None`` outside one):
+    recorded with every cell, not part of its key, so a report can say what code made it."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--", "."],
+                               capture_output=True, text=True, timeout=10,
+                               check=True).stdout.strip() != ""
+    except (OSError, subprocess.SubprocessError):
+        return {"revision": None, "dirty": None}
+    return {"revision": rev, "dirty": dirty}
+
+
 class CellStore:
     """The suite's cells under ``root`` (see the module docstring)."""
 
@@ -115,7 +132,7 @@ class CellStore:
     def save(self, cell: Cell, *, key: str, result: Mapping, wall_s: float) -> dict:
         """Write the cell's record atomically (the last act of computing it)."""
         record = {"task": cell.task, "policy": cell.policy, "seed": cell.seed, "key": key,
-                  "wall_s": float(wall_s), "result": dict(result)}
+                  "wall_s": float(wall_s), "code": code_revision(), "result": dict(result)}
         path = self._path(cell)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp-{os.getpid()}")

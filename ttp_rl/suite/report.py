@@ -157,7 +157,9 @@ def build_report(records: Sequence[Mapping], *, tasks: Mapping[str, Mapping],
                                     pol[EXPERT]["splits"][split]["values"])
                 by_split[split] = _progress(pairs)
             categories[cat]["policies"][policy] = by_split
+    revisions = sorted({str((rec.get("code") or {}).get("revision")) for rec in records})
     return {"settings": dict(settings), "tasks": per_task, "categories": categories,
+            "code_revisions": revisions,
             "progress_normalised_by": "the scripted expert's score on the same episodes"}
 
 
@@ -189,7 +191,10 @@ def markdown(report: Mapping) -> str:
              f"Seeds {s.get('seeds')}, {s.get('episodes')} test episodes per split (eval seed "
              f"{s.get('eval_seed')}), init {s.get('init')}{machine}"
              + ("; a quick smoke run (suite.quick=true), not a measurement" if s.get("quick")
-                else ""), "", *incomplete_note(s), "## Per task", ""]
+                else ""), "", *incomplete_note(s),
+             f"Code of the cells (git revisions; None: not recorded): "
+             f"{', '.join(r[:7] if r != 'None' else r for r in report.get('code_revisions', []))}",
+             "", "## Per task", ""]
     for name, task in report["tasks"].items():
         score = task["score"]
         what = "success rate, 95% Wilson" if score == "success" else f"{score}, 95% Student-t"
