@@ -224,7 +224,7 @@ def run(cfg: DictConfig) -> dict:
         log.info("validation: no %s episode among the validation episodes; the human-hand "
                  "metrics are not computed (training only)", HUMAN_EMBODIMENT)
 
-    def score(loader, *, max_batches, progress: str) -> dict:
+    def score(loader, *, max_batches, progress: str, shard: bool = True) -> dict:
         torch.manual_seed(cfg.eval.seed)  # under fork_rng: the same noise at every evaluation
         # sampling in training's precision (bf16 2x faster on AMX; the scores agree to 3 digits)
         with precision.autocast():
@@ -232,14 +232,17 @@ def run(cfg: DictConfig) -> dict:
                                         state_normalizer=norms["state"],
                                         action_normalizer=norms["action"], hands=hands,
                                         max_batches=max_batches, delta_actions=d.delta_actions,
-                                        num_samples=cfg.eval.num_samples, progress=progress)
+                                        num_samples=cfg.eval.num_samples,
+                                        progress=progress if info.is_main else None,
+                                        rank=info.rank if shard else 0,
+                                        world_size=info.world_size if shard else 1)
 
     def evaluate(step: int) -> dict:
         if not human:
             return {}
         metrics = score(val_loader, max_batches=sized.eval_batches or cfg.eval.batches,
                         progress=f"validation at step {step}")
-        if rerun_log is not None:  # the first validation batch's predictions, on the hands
+        if rerun_log is not None and info.is_main:  # the first batch's predictions, on the hands
             from ttp_rl import keys
             from ttp_rl.spaces.delta import delta_dims
             from ttp_rl.viz import log_predictions
@@ -298,6 +301,7 @@ def run(cfg: DictConfig) -> dict:
                          "ttp_config": dataclasses.asdict(config), "budget": sized.as_dict()},
             check_compatible=check_compatible, find_unused_parameters=t.find_unused_parameters,
             check_finite_every_step=t.check_finite_every_step,
+            eval_on_all_ranks=True,  # each rank scores its share of the validation batches
         )
     except TrainingDiverged as e:
         raise SystemExit(f"training stopped: {e}") from None
@@ -311,7 +315,8 @@ def run(cfg: DictConfig) -> dict:
     if test_ds is not None and human:  # the final model on the held-out test episodes
         test = score(make_dataloader(test_ds, batch_size=cfg.eval.batch_size, shuffle=False,
                                      num_workers=0),
-                     max_batches=cfg.eval.test_batches, progress="test")
+                     max_batches=cfg.eval.test_batches, progress="test",
+                     shard=False)  # rank 0 alone: the process group is shut down by now
     evals = {e["step"]: e for e in result.evals}
     initial = {k: v for k, v in evals.get(0, {}).items() if k != "step"}
     final = {k: v for k, v in evals.get(sized.steps, {}).items() if k != "step"}

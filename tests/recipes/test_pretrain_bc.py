@@ -156,13 +156,20 @@ def test_resume_with_another_model_config_is_refused(dataset, tmp_path):
 
 
 def test_torchrun_two_processes(dataset, tmp_path):
+    """Two ranks train and validate together: each scores one of the 2 validation batches and
+    the sums are all-reduced, so the noise-free baselines equal one process's on both batches."""
     run_dir = tmp_path / "ddp"
+    args = [f"data.path={dataset}", "train.steps=2", *SMALL, "eval.batches=2"]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
-           str(RECIPE), f"data.path={dataset}", f"run_dir={run_dir}", "train.steps=2", *SMALL]
+           str(RECIPE), f"run_dir={run_dir}", *args]
     proc = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-5000:]
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["steps"] == 2
+    _run([f"run_dir={tmp_path / 'one'}", *args])
+    one = json.loads((tmp_path / "one" / "metrics.json").read_text())
+    for key in ("mpjpe_hold", "tactile_error_last_reading"):  # no sampling noise in these
+        assert metrics["initial"][key] == pytest.approx(one["initial"][key], rel=1e-5), key
 
 
 @pytest.mark.parametrize("argv", [["model.mgp=false"], ["train.step=3"]])

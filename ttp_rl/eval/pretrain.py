@@ -49,9 +49,12 @@ from ttp_rl.spaces.delta import delta_dims, from_delta
 from ttp_rl.spaces.embodiments import embodiment_id, get_embodiment
 from ttp_rl.spaces.normalizer import Normalizer
 
-__all__ = ["HUMAN_EMBODIMENT", "decode_human_hands", "evaluate_pretraining"]
+__all__ = ["HUMAN_EMBODIMENT", "METRIC_NAMES", "decode_human_hands", "evaluate_pretraining"]
 
 HUMAN_EMBODIMENT = "human_mano"
+#: every metric this module computes (the order of the distributed all-reduce)
+METRIC_NAMES = ("mpjpe", "mpjpe_hold", "pa_mpjpe", "mpjae", "pa_mpjae", "tactile_error",
+                "tactile_error_one_sample", "tactile_error_last_reading")
 _SIDES = {"right": ("eef_position", "eef_rotation", "right_theta"),
           "left": ("left_eef_position", "left_eef_rotation", "left_theta")}
 _BETA = {"right": "right_beta", "left": "left_beta"}
@@ -92,6 +95,8 @@ def evaluate_pretraining(
     delta_actions: bool = False,
     num_samples: int = 1,
     progress: str | None = "validation",
+    rank: int = 0,
+    world_size: int = 1,
 ) -> dict[str, float]:
     """Run the policy on validation batches and return the metrics of the module docstring.
 
@@ -109,6 +114,10 @@ def evaluate_pretraining(
             element-wise median (see the module docstring). 1: the single sample itself.
         progress: what the progress report calls this run (:class:`ttp_rl.progress.Progress`,
             one step per batch); None: no report.
+        rank / world_size: under ``torch.distributed``, this rank scores batches ``i`` with
+            ``i % world_size == rank`` (of the first ``max_batches``) and the sums and counts
+            are all-reduced, so every rank returns the same metrics of all the batches and no
+            rank idles at a collective while another validates. Every rank must call it.
     """
     if not (isinstance(num_samples, int) and num_samples >= 1):
         raise ValueError(f"evaluate_pretraining: num_samples must be an int >= 1, got {num_samples!r}")
@@ -134,6 +143,8 @@ def evaluate_pretraining(
         for i, batch in enumerate(batches):
             if max_batches is not None and i >= max_batches:
                 break
+            if i % world_size != rank:  # another rank's share
+                continue
             is_human = batch.get(keys.EMBODIMENT_KEY) == human  # [B]
             if not bool(is_human.any()):
                 continue
@@ -189,8 +200,18 @@ def evaluate_pretraining(
                 add("tactile_error", (tac_pred - tac_true).abs().mean(-1), tv)
                 add("tactile_error_one_sample", (samples[0] - tac_true).abs().mean(-1), tv)
             add("tactile_error_last_reading", (last - tac_true).abs().mean(-1), tv)
-        if not sums:
-            raise ValueError(f"no validation sample of embodiment {HUMAN_EMBODIMENT!r} was seen")
+    if world_size > 1:  # every rank: the same names in the same order, then one all-reduce
+        import torch.distributed as dist
+
+        names = METRIC_NAMES  # a metric no rank saw (no tactile expert) has count 0: dropped
+        ref = next(iter(policy.parameters()))
+        flat = torch.tensor([[float(sums.get(n, 0.0)), float(counts.get(n, 0.0))] for n in names],
+                            dtype=torch.float64, device=ref.device)  # [metrics, 2]
+        dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+        sums = {n: flat[j, 0] for j, n in enumerate(names) if flat[j, 1] > 0}
+        counts = {n: flat[j, 1] for j, n in enumerate(names) if flat[j, 1] > 0}
+    if not sums:
+        raise ValueError(f"no validation sample of embodiment {HUMAN_EMBODIMENT!r} was seen")
     return {k: float(sums[k] / counts[k]) for k in sums}
 
 

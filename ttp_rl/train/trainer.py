@@ -123,6 +123,7 @@ def train(
     ddp: bool | None = None,
     find_unused_parameters: bool = False,
     check_finite_every_step: bool = False,
+    eval_on_all_ranks: bool = False,
 ) -> TrainResult:
     """Optimise ``loss_module`` for ``total_steps`` steps.
 
@@ -144,6 +145,10 @@ def train(
             record of the first non-finite loss, read only where the host syncs anyway (a logged
             step, an evaluation, a checkpoint, the end); a diverged run raises there, naming that
             step, and saves nothing after it.
+        eval_on_all_ranks: call ``evaluate`` on every rank (it scores its share of the
+            batches and all-reduces, e.g. :func:`ttp_rl.eval.pretrain.evaluate_pretraining`'s
+            ``rank`` / ``world_size``), so no rank waits at the next collective while rank 0
+            validates; False: rank 0 alone.
         checkpoint_every: steps between checkpoints (0: only the final one).
         eval_every / evaluate: ``evaluate(step)`` is called at step 0 (fresh runs only), every
             ``eval_every`` steps and at the end, on the main rank; its dict goes to the logger.
@@ -201,14 +206,14 @@ def train(
     params = [p for g in optimizer.param_groups for p in g["params"]]
 
     def run_eval(at: int) -> None:
-        if evaluate is None or not dist_info.is_main:
+        if evaluate is None or not (dist_info.is_main or eval_on_all_ranks):
             return
         with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             model.eval()
             metrics = {"step": at, **evaluate(at)}
             model.train()
         result.evals.append(metrics)
-        if logger is not None:
+        if logger is not None and dist_info.is_main:
             for k, v in metrics.items():
                 if isinstance(v, (int, float)) and k != "step":
                     logger.log_scalar(f"val/{k}", float(v), step=at)
