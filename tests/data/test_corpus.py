@@ -67,7 +67,7 @@ def test_ensure_corpus_generates_once(tmp_path, monkeypatch):
         return real(out, **{**kw, "image_size": 16, "workers": 1})
 
     monkeypatch.setattr(corpus_mod, "generate_corpus", counting)
-    mix = {"human": 1, "sim": 1}
+    mix = {"human": 1, "sim": 0}  # the caching, not the parts (the fixture generates those)
     path = ensure_corpus(mix, cache_dir=tmp_path)
     assert path == tmp_path / corpus_name(mix) and (path / lf.INFO_PATH).exists()
     assert ensure_corpus(mix, cache_dir=tmp_path) == path and len(calls) == 1
