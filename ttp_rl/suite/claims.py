@@ -145,6 +145,9 @@ def claims_block(suite: Mapping | None, ablation: Mapping | None) -> str:
                              "python recipes/suite.py")
     if ablation is not None:
         lines += _ablation_claims(ablation)
+    else:
+        lines += ["### The pre-training ablations", "",
+                  "Not measured yet: no `recipes/ablate_pretrain.py` report was given.", ""]
     return "\n".join([*lines, END]) + "\n"
 
 
