@@ -12,9 +12,12 @@ unified tactile ``[T, 2, 351]`` (hands in :data:`ttp_rl.keys.HAND_NAMES` order).
 
 Frame ``t`` holds the observation before action ``t`` and that action; its contacts are those
 of the physics step that produced the observation (none at ``t = 0``: after a reset SAPIEN still
-reports the previous scene's last step). A sidecar patch is one SAPIEN contact point:
+reports the previous scene's last step). A sidecar patch is one SAPIEN contact point, in the robot root's frame (the sidecar's "world";
+ManiSkill's world differs from it by the robot base pose, and the PhysX system's own frame by a
+scene offset that depends on what the process simulated before, so raw PhysX positions are not
+reproducible across processes); the tcp poses given to the conversion are in the same frame:
 
-- position: the point (world); normal: SAPIEN's normal turned to point OUT of the hand toward
+- position: the point; normal: SAPIEN's normal turned to point OUT of the hand toward
   the object (PhysX's normal points from ``bodies[1]`` into ``bodies[0]``, checked on a cube
   resting on the table: it reads +z with the cube as ``bodies[0]``);
 - distance: SAPIEN's ``separation`` (m, < 0 penetrating);
@@ -173,10 +176,10 @@ def _run_episode(env, scene, io, *, index: int, seed: int) -> dict:
         if not all(map(math.isfinite, values)):
             raise SimBlowUpError(f"episode {index} ({scene.name}, reset seed {seed}) frame {t}: "
                                  f"non-finite robot state, tcp pose or contact")
-        for p in points:
+        for p in points:  # recorded in the robot root's frame (see the module docstring)
             frames.append(t)
-            positions.append(p[0])
-            normals.append(p[1])
+            positions.append(root_inv[:3, :3] @ p[0] + root_inv[:3, 3])
+            normals.append(root_inv[:3, :3] @ p[1])
             distances.append(p[2])
             forces.append(p[3])
         world = np.eye(4)
@@ -190,7 +193,7 @@ def _run_episode(env, scene, io, *, index: int, seed: int) -> dict:
         states.append(state)
         actions.append(native[0].numpy())
         images.append(obs["sensor_data"]["base_camera"]["rgb"][0].cpu().numpy())  # [H, W, 3]
-        eefs.append(eef)
+        eefs.append(root_inv @ eef)  # root-from-tcp
         obs, *_ = env.step(action)
     success, note = scene.outcome(u, start)
     n = len(frames)
