@@ -172,6 +172,8 @@ def _run_episode(env, scene, io, *, index: int, seed: int) -> dict:
         state = io.native_list()  # [native_dim]
         eef = _pose_matrix(tcp_px.entity_pose)  # [4, 4] world-from-tcp
         points = [] if t == 0 else _frame_contacts(u.scene, hand, robot, dt)
+        # SAPIEN's contact order depends on the process's history: sort a frame's patches
+        points.sort(key=lambda p: (*np.round(root_inv[:3, :3] @ p[0], 9).tolist(), p[2], p[3]))
         values = [*state, *eef.ravel(), *(v for p in points for v in (*p[0], *p[1], p[2], p[3]))]
         if not all(map(math.isfinite, values)):
             raise SimBlowUpError(f"episode {index} ({scene.name}, reset seed {seed}) frame {t}: "
