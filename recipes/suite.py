@@ -109,6 +109,26 @@ def resolve_suite_init(cfg: DictConfig, task: str, extra: list[str], episodes: i
     return str(checkpoint)
 
 
+def cell_settings(cfg: DictConfig, cell, *, extra: list[str], episodes: int, init: str) -> dict:
+    """What shapes a cell's result, hashed into its cache key (:func:`ttp_rl.suite.cells.cell_key`):
+    the episodes, the evaluation seed, its posttrain overrides (an expert's: only the task's), the
+    checkpoint a trained cell starts from, and the task's ``revision`` (``TaskSpec.revision``), so
+    a cell of a task redesigned since is refused, not reused."""
+    from ttp_rl.envs.tasks import get_task
+    from ttp_rl.suite.cells import UNTRAINED
+
+    overrides = _cell_overrides(cfg, cell.task, extra, episodes)
+    if cell.policy in UNTRAINED:  # only the task's settings shape an expert's episodes
+        overrides = [o for o in overrides if o.startswith(("task", "eval.seed=",
+                                                           "eval.episodes_per_split=",
+                                                           "eval.max_episode_steps="))]
+    s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed), "overrides": overrides,
+         "task_revision": int(get_task(cell.task).revision)}
+    if cell.policy in TRAINED:
+        s["init"] = init if "{init}" in " ".join(TRAINED[cell.policy]) else "none"
+    return s
+
+
 def run(cfg: DictConfig) -> dict:
     """Run (or resume) the suite from a composed config; returns the report."""
     import posttrain
@@ -137,16 +157,8 @@ def run(cfg: DictConfig) -> dict:
     init = resolve_suite_init(cfg, tasks[0], extra, episodes)
     cells = make_cells(tasks, list(cfg.policies), [int(s) for s in cfg.seeds])
 
-    def settings(cell) -> dict:  # what shapes a cell's result (its cache key)
-        overrides = _cell_overrides(cfg, cell.task, extra, episodes)
-        if cell.policy in UNTRAINED:  # only the task's settings shape an expert's episodes
-            overrides = [o for o in overrides if o.startswith(("task", "eval.seed=",
-                                                               "eval.episodes_per_split=",
-                                                               "eval.max_episode_steps="))]
-        s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed), "overrides": overrides}
-        if cell.policy in TRAINED:
-            s["init"] = init if "{init}" in " ".join(TRAINED[cell.policy]) else "none"
-        return s
+    def settings(cell) -> dict:
+        return cell_settings(cfg, cell, extra=extra, episodes=episodes, init=init)
 
     def compute(cell, folder: Path) -> dict:
         base = _cell_overrides(cfg, cell.task, extra, episodes)

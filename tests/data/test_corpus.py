@@ -9,6 +9,7 @@ from ttp_rl.data.corpus import DEFAULT_MIX, corpus_name, ensure_corpus, generate
 from ttp_rl.data.interndata_tac import read_sidecar
 from ttp_rl.data.reader import open_dataset
 from ttp_rl.data.samples import TactileChunkDataset
+from ttp_rl.data.sim_corpus import SIM_VERSION
 from ttp_rl.data.synthetic import DEFAULT_VERSION
 from ttp_rl.keys import ACTION_CHUNK_KEY, EMBODIMENT_KEY, TACTILE_CHUNK_KEY
 
@@ -49,6 +50,7 @@ def test_mixes_are_named_and_checked():
     assert corpus_name({"human": 200, "sim": 0}) == DEFAULT_VERSION  # the human part alone
     assert corpus_name(DEFAULT_MIX) != corpus_name({"human": 200, "sim": 12})
     assert corpus_name(DEFAULT_MIX, seed=1) != corpus_name(DEFAULT_MIX)
+    assert f"-sim{SIM_VERSION}-" in corpus_name(DEFAULT_MIX)  # new sim data: a new cache
     with pytest.raises(KeyError, match=r"parts \['robots'\] are unknown"):
         corpus_name({"human": 2, "robots": 3})
     with pytest.raises(ValueError, match="not all 0"):

@@ -39,6 +39,32 @@ def test_unknown_tasks_and_policies_are_refused_by_name():
 
 
 @pytest.mark.sim
+def test_a_cell_of_a_task_redesigned_since_has_another_key(monkeypatch):
+    import dataclasses
+
+    from hydra import compose, initialize_config_dir
+
+    from ttp_rl.envs import tasks
+    from ttp_rl.suite.cells import Cell, cell_key
+
+    with initialize_config_dir(str(suite.CONFIG_DIR), version_base=None):
+        cfg = compose("suite")
+    keys = {}
+    for policy in ("expert", "ttp"):
+        cell = Cell("PlugIn", policy, None if policy == "expert" else 0)
+        now = suite.cell_settings(cfg, cell, extra=[], episodes=50, init="ckpt")
+        assert now["task_revision"] == tasks.get_task("PlugIn").revision
+        keys[policy] = cell_key(cell, now)
+    real = tasks.get_task
+    monkeypatch.setattr(tasks, "get_task", lambda name: dataclasses.replace(
+        real(name), revision=real(name).revision + 1))
+    for policy in ("expert", "ttp"):
+        cell = Cell("PlugIn", policy, None if policy == "expert" else 0)
+        bumped = suite.cell_settings(cfg, cell, extra=[], episodes=50, init="ckpt")
+        assert cell_key(cell, bumped) != keys[policy]  # the cached cell is refused, not reused
+
+
+@pytest.mark.sim
 @pytest.mark.slow
 def test_a_killed_quick_suite_resumes_and_writes_its_report(tmp_path):
     out = tmp_path / "suite"

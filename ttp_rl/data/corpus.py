@@ -50,14 +50,16 @@ def _checked(mix: Mapping[str, int]) -> dict[str, int]:
 
 
 def corpus_name(mix: Mapping[str, int], *, seed: int = 0) -> str:
-    """The cache folder of a mix: the human part's version, the counts and the seed (a mix of
-    the human part alone at its default size is the embedded default dataset itself)."""
+    """The cache folder of a mix: the human part's version, the counts, the sim part's
+    :data:`~ttp_rl.data.sim_corpus.SIM_VERSION` and the seed (a mix of the human part alone at
+    its default size is the embedded default dataset itself)."""
+    from ttp_rl.data.sim_corpus import SIM_VERSION
     from ttp_rl.data.synthetic import DEFAULT_EPISODES, DEFAULT_SEED, DEFAULT_VERSION
 
     m = _checked(mix)
     if m["sim"] == 0 and m["human"] == DEFAULT_EPISODES and seed == DEFAULT_SEED:
         return DEFAULT_VERSION
-    return f"corpus-{DEFAULT_VERSION}-h{m['human']}-sim1-s{m['sim']}-seed{seed}"
+    return f"corpus-{DEFAULT_VERSION}-h{m['human']}-sim{SIM_VERSION}-s{m['sim']}-seed{seed}"
 
 
 def generate_corpus(out: str | os.PathLike, *, mix: Mapping[str, int], seed: int = 0,

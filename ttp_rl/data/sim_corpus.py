@@ -47,11 +47,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NEAR_DISTANCE", "SimBlowUpError", "SimCorpusSummary", "SimEpisode", "sim_episodes",
-           "generate_sim_corpus", "run_sim_corpus", "sidecar_path", "main"]  # fmt: skip
+__all__ = ["SIM_VERSION", "NEAR_DISTANCE", "SimBlowUpError", "SimCorpusSummary", "SimEpisode",
+           "sim_episodes", "generate_sim_corpus", "run_sim_corpus", "sidecar_path", "main"]  # fmt: skip
 
 log = logging.getLogger(__name__)
 
+#: the sim part's data version, in the corpus's cache name (ttp_rl.data.corpus.corpus_name): bump
+#: it whenever what this module writes changes, so no cached corpus of the old data is reused
+#: (2: patches and tcp poses in the robot root's frame, a frame's patches sorted by position)
+SIM_VERSION = 2
 #: zero-impulse contact points farther than this (m) are dropped (speculative contacts)
 NEAR_DISTANCE = 0.005
 CAMERA = "ego"

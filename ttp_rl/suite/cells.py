@@ -125,7 +125,7 @@ class CellStore:
                                f"recompute the cell") from None
         if key is not None and record.get("key") != key:
             raise CellMismatch(f"{path}: cached with settings key {record.get('key')!r}, the "
-                               f"suite's is {key!r} (other episodes, steps or init); use another "
+                               f"suite's is {key!r} (other episodes, steps, init or task revision); use another "
                                f"suite directory or delete the cell to recompute it")
         return record
 
