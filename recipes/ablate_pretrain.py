@@ -87,6 +87,7 @@ def data_identity(pretrain_cfg: DictConfig) -> str:
 def run(cfg: DictConfig) -> dict:
     """Run (or resume) the ablations from a composed config; returns the report."""
     import pretrain_bc
+    from _cell_config import result_config
     from hydra import compose
 
     from ttp_rl.suite.ablation import build_ablation_report, write_ablation_report
@@ -103,8 +104,11 @@ def run(cfg: DictConfig) -> dict:
 
     data = data_identity(compose("pretrain_bc", overrides=[str(o) for o in cfg.pretrain]))
 
-    def settings(cell) -> dict:  # the corpus's name too: a new corpus is new cells
-        return {"overrides": cell_overrides(cfg, *parse(cell)), "data": data}
+    def settings(cell) -> dict:  # the corpus's name and the composed config: a new corpus or a
+        # changed default is new cells (recipes/_cell_config.py)
+        overrides = cell_overrides(cfg, *parse(cell))
+        composed = compose("pretrain_bc", overrides=[*overrides, f"seed={cell.seed}"])
+        return {"overrides": overrides, "data": data, "config": result_config(composed)}
 
     def compute(cell, folder: Path) -> dict:
         variant, fraction = parse(cell)

@@ -250,7 +250,8 @@ def run(cfg: DictConfig) -> dict:
     policy = make_ttp_policy(config).to(info.device)
     init["load"] = load_pretrained(policy, checkpoint, config=config) if checkpoint else None
     loss = FlowMatchingLoss(policy.velocity_module, lambda_act=t.lambda_act,
-                            lambda_tac=t.lambda_tac, time_distribution=config.time_distribution)
+                            lambda_tac=t.lambda_tac, time_distribution=config.time_distribution,
+                            tactile_weighting=t.tactile_weighting)
     def batches(start: int):
         order = ResumableBatchOrder(num_samples=len(ds), batch_size=t.batch_size, seed=cfg.seed,
                                     start_batch=start)

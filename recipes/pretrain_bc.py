@@ -201,7 +201,8 @@ def run(cfg: DictConfig) -> dict:
         policy.velocity_values = torch.compile(policy.velocity_values, dynamic=False)
     loss = FlowMatchingLoss(policy, lambda_act=cfg.train.lambda_act,
                             lambda_tac=cfg.train.lambda_tac,
-                            time_distribution=config.time_distribution)
+                            time_distribution=config.time_distribution,
+                            tactile_weighting=cfg.train.tactile_weighting)
     t = cfg.train
     # fused AdamW: one kernel per step (3.6x faster than the loop version on this CPU)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay,

@@ -64,6 +64,7 @@ train:
   bf16: auto           # auto | true | false, as in pretrain_bc.yaml (ttp_rl/train/precision.py)
   lambda_act: 1.0
   lambda_tac: 1.0
+  tactile_weighting: velocity  # velocity (the paper's loss) | clean (FlowMatchingLoss)
   log_every: 25
   check_finite_every_step: false  # true: read the loss back every step (a host sync; debug)
 

@@ -73,6 +73,7 @@ train:
   compile: true        # torch.compile the model's training forward (~1.3x here; ~75 s to compile cold)
   lambda_act: 1.0
   lambda_tac: 1.0
+  tactile_weighting: velocity  # velocity (the paper's loss) | clean (FlowMatchingLoss)
   log_every: 10
   check_finite_every_step: false  # true: read the loss back every step (a host sync; debug)
   eval_every: 0        # 0: validate at step 0 and at the end only (each ~20 s with eval.num_samples=5)

@@ -56,6 +56,16 @@ def test_loss_equals_hand_computation_with_injected_noise_and_time(residual):
     torch.testing.assert_close(out["loss_tactile"], lam_t * mse_t)
     torch.testing.assert_close(out["mse_action"], mse_a)
     assert not any(k.startswith("loss") for k in out.keys() if k not in ("loss_action", "loss_tactile"))
+    # "clean": the squared error of the clean chunk the velocity implies, x_tau + (1 - tau) w
+    y_tau = hand.get(keys.TACTILE_NOISY_KEY)
+    y1_hat = y_tau + (1 - sig[:, None, None, None]) * w
+    torch.manual_seed(0)
+    clean = FlowMatchingLoss(policy, lambda_act=lam_a, lambda_tac=lam_t,
+                             tactile_weighting="clean")(td.clone())
+    torch.testing.assert_close(clean["loss_tactile"], lam_t * ((y1_hat - y1) ** 2)[m_tac].mean())
+    torch.testing.assert_close(clean["loss_action"], lam_a * mse_a)  # the action's is unchanged
+    with pytest.raises(ValueError, match="tactile_weighting must be 'velocity' or 'clean'"):
+        FlowMatchingLoss(policy, tactile_weighting="x0")
 
 
 class _TrueVelocity(torch.nn.Module):

@@ -39,7 +39,7 @@ def test_unknown_tasks_and_policies_are_refused_by_name():
 
 
 @pytest.mark.sim
-def test_a_cell_of_a_task_redesigned_since_has_another_key(monkeypatch):
+def test_a_cell_of_a_task_redesigned_or_a_default_changed_since_has_another_key(monkeypatch):
     import dataclasses
 
     from hydra import compose, initialize_config_dir
@@ -47,21 +47,27 @@ def test_a_cell_of_a_task_redesigned_since_has_another_key(monkeypatch):
     from ttp_rl.envs import tasks
     from ttp_rl.suite.cells import Cell, cell_key
 
+    cells = [Cell("PlugIn", "expert"), Cell("PlugIn", "ttp", 0)]
+    real = tasks.get_task
     with initialize_config_dir(str(suite.CONFIG_DIR), version_base=None):
         cfg = compose("suite")
-    keys = {}
-    for policy in ("expert", "ttp"):
-        cell = Cell("PlugIn", policy, None if policy == "expert" else 0)
-        now = suite.cell_settings(cfg, cell, extra=[], episodes=50, init="ckpt")
-        assert now["task_revision"] == tasks.get_task("PlugIn").revision
-        keys[policy] = cell_key(cell, now)
-    real = tasks.get_task
-    monkeypatch.setattr(tasks, "get_task", lambda name: dataclasses.replace(
-        real(name), revision=real(name).revision + 1))
-    for policy in ("expert", "ttp"):
-        cell = Cell("PlugIn", policy, None if policy == "expert" else 0)
-        bumped = suite.cell_settings(cfg, cell, extra=[], episodes=50, init="ckpt")
-        assert cell_key(cell, bumped) != keys[policy]  # the cached cell is refused, not reused
+
+        def settings(cell, extra=()):
+            return suite.cell_settings(cfg, cell, extra=list(extra), episodes=50, init="ckpt")
+
+        now = {c: settings(c) for c in cells}
+        assert all(s["task_revision"] == real("PlugIn").revision for s in now.values())
+        monkeypatch.setattr(tasks, "get_task", lambda name: dataclasses.replace(
+            real(name), revision=real(name).revision + 1))
+        for c in cells:  # the task redesigned: the cached cell is refused, not reused
+            assert cell_key(c, settings(c)) != cell_key(c, now[c])
+        monkeypatch.setattr(tasks, "get_task", real)
+        ttp = cells[1]
+        logged = settings(ttp, ["log.backend=csv", "log.rerun=true"])
+        assert logged["config"] == now[ttp]["config"]  # logging shapes no result
+        other = settings(ttp, ["train.lr=3e-4"])  # what a changed default does too
+        assert other["config"]["train"]["lr"] == 3e-4 and "run_dir" not in other["config"]
+        assert other["config"] != now[ttp]["config"]
 
 
 @pytest.mark.sim

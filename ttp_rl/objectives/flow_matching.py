@@ -98,6 +98,11 @@ class FlowMatchingLoss(LossModule):
             module docstring); ``None`` = the network's ``tactile_residual`` attribute (which
             :func:`~ttp_rl.modules.make_ttp_policy` sets from ``TTPConfig.tactile_residual``),
             else ``False`` (the paper's absolute form).
+        tactile_weighting: ``"velocity"`` (the paper's velocity MSE) or ``"clean"``: the tactile
+            velocity error weighted by ``(1 - tau)^2``, which is the squared error of the clean
+            chunk the velocity implies, ``x_tau + (1 - tau) v`` vs ``x1`` (an x1-prediction loss,
+            the same for any velocity head). The velocity MSE weights that clean-chunk error by
+            ``1 / (1 - tau)^2``, most where the input is nearly clean.
         reduction: ``"mean"`` (masked mean), ``"sum"`` or ``"none"``.
 
     Returns (forward): a TensorDict with ``loss_action`` (and ``loss_tactile``), weighted, plus
@@ -155,6 +160,7 @@ class FlowMatchingLoss(LossModule):
     def __init__(self, velocity_network: TensorDictModuleBase, *, lambda_act: float = 1.0,
                  lambda_tac: float = 1.0, time_distribution: Literal["beta", "uniform"] = "beta",
                  predict_tactile: bool | None = None, tactile_residual: bool | None = None,
+                 tactile_weighting: Literal["velocity", "clean"] = "velocity",
                  reduction: str = "mean") -> None:
         super().__init__()
         net = getattr(velocity_network, "velocity_module", velocity_network)
@@ -169,6 +175,10 @@ class FlowMatchingLoss(LossModule):
         if time_distribution not in ("beta", "uniform"):
             raise ValueError(f"unknown time_distribution {time_distribution!r}")
         self.time_distribution = time_distribution
+        if tactile_weighting not in ("velocity", "clean"):
+            raise ValueError(f"FlowMatchingLoss: tactile_weighting must be 'velocity' or 'clean', "
+                             f"got {tactile_weighting!r}")
+        self.tactile_weighting = tactile_weighting
         self.reduction = reduction
         self._in_keys = None
 
@@ -282,6 +292,9 @@ class FlowMatchingLoss(LossModule):
             v_tac = self._get(td, tk.tactile_velocity, "the predicted tactile velocity")
             mask = (~is_pad)[..., None, None] & available[..., None, :, None]  # [*B, K, hands, 1]
             err = torch.where(mask, v_tac - u_tac, 0.0).pow(2)  # [*B, K, hands, 351]
+            if self.tactile_weighting == "clean":  # |x_tau + (1 - tau) v - x1|^2
+                t = tau_tac.reshape(tau_tac.shape + (1,) * (err.ndim - tau_tac.ndim))
+                err = err * (1.0 - t).pow(2)
             mse_tac = self._reduce_loss(err, mask=mask)
             out.update(loss_tactile=self.lambda_tac * mse_tac, mse_tactile=mse_tac.detach(),
                        flow_time_tactile=tau_tac.detach().mean())
