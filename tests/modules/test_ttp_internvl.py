@@ -23,7 +23,23 @@ def checkpoint(tmp_path_factory):
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("internvl_tiny")
     transformers.InternVLModel(cfg).save_pretrained(path)
+    _tokenizer().save_pretrained(path)  # built here: nothing from a hub
     return str(path)
+
+
+WORDS = "grasp lift place push the a red blue cube box cylinder with left right hand".split()
+
+
+def _tokenizer():
+    """A word-level tokenizer of WORDS (ids < the tiny config's vocabulary of 300)."""
+    from tokenizers import Tokenizer, models, pre_tokenizers
+
+    vocab = {w: i for i, w in enumerate(["<pad>", "<s>", "</s>", "<unk>", *WORDS])}
+    tok = Tokenizer(models.WordLevel(vocab, unk_token="<unk>"))
+    tok.pre_tokenizer = pre_tokenizers.Whitespace()
+    return transformers.PreTrainedTokenizerFast(tokenizer_object=tok, pad_token="<pad>",
+                                                bos_token="<s>", eos_token="</s>",
+                                                unk_token="<unk>")
 
 
 def test_adapter_loads_and_encodes(checkpoint):
@@ -61,3 +77,52 @@ def test_policy_with_internvl_samples_and_trains(checkpoint, micro_factory):
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no InternVL checkpoint"):
         InternVLUnderstanding.from_pretrained(str(tmp_path / "nope"))
+
+
+def test_the_policy_tokenizes_with_the_checkpoints_own_tokenizer(checkpoint, micro_factory):
+    from tensordict import NonTensorStack
+
+    from ttp_rl.modules.checkpoint_tokenizer import CheckpointTokenizer
+
+    cfg = micro_factory(understanding="internvl", vlm_path=checkpoint, heads=4, expert_width=32)
+    policy = make_ttp_policy(cfg)
+    assert isinstance(policy.tokenizer, CheckpointTokenizer)
+    td = make_fake_batch(cfg, 2, targets=False, generator=torch.Generator().manual_seed(0))
+    del td[keys.INSTRUCTION_TOKENS_KEY], td[keys.INSTRUCTION_TOKENS_MASK_KEY]
+    texts = ["grasp the red cube", "lift the blue box with the left hand"]
+    td.set(keys.INSTRUCTION_KEY, NonTensorStack.from_list(texts))
+    out = policy.tokenizer(td.clone())
+    hf = transformers.AutoTokenizer.from_pretrained(checkpoint, local_files_only=True)
+    for row, mask, text in zip(out.get(keys.INSTRUCTION_TOKENS_KEY),
+                               out.get(keys.INSTRUCTION_TOKENS_MASK_KEY), texts, strict=True):
+        ids = hf(text)["input_ids"]
+        assert row[: len(ids)].tolist() == ids and mask.sum() == len(ids)
+        assert (row[len(ids):] == hf.pad_token_id).all()  # right padded with its pad id
+    with torch.no_grad():
+        assert policy(td).get(keys.ACTION_SAMPLE_KEY).shape == (2, cfg.chunk, 200)
+    with pytest.raises(ValueError, match=r"instruction 0 \('grasp grasp"):
+        CheckpointTokenizer(path=checkpoint, max_len=3).encode(["grasp grasp grasp grasp"])
+
+
+def test_the_checkpoints_chat_template_is_its_prompt_format(checkpoint):
+    from ttp_rl.modules.checkpoint_tokenizer import CheckpointTokenizer
+
+    hf = _tokenizer()
+    hf.chat_template = "{% for m in messages %}<s>{{ m['content'] }}</s>{% endfor %}"
+    tok = CheckpointTokenizer(tokenizer=hf, max_len=16)
+    assert tok.chat_template
+    tokens, mask = tok.encode(["push the box"])
+    assert tokens[0, : int(mask.sum())].tolist() == hf.apply_chat_template(
+        [{"role": "user", "content": "push the box"}], tokenize=True, return_dict=True)["input_ids"]
+
+
+def test_a_checkpoint_without_its_tokenizer_is_refused(checkpoint, micro_factory, tmp_path):
+    import shutil
+
+    bare = tmp_path / "bare"
+    shutil.copytree(checkpoint, bare, ignore=shutil.ignore_patterns("tokenizer*",
+                                                                    "special_tokens*"))
+    cfg = micro_factory(understanding="internvl", vlm_path=str(bare), heads=4, expert_width=32)
+    with pytest.raises(FileNotFoundError, match="no tokenizer .* tokenize=False"):
+        make_ttp_policy(cfg)
+    assert make_ttp_policy(cfg, tokenize=False).tokenizer is None  # pre-tokenized input

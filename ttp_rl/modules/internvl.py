@@ -9,9 +9,10 @@ How the query is run (the paper's understanding expert, as in Being-H0.5):
 - images uint8 ``[B, V, 3, H, W]`` are resized (bilinear, antialiased) to the vision tower's input
   size and normalised with ImageNet statistics (InternVL's preprocessing), encoded by the vision
   tower, pixel-shuffled and projected by InternVL's own ``get_image_features``;
-- the instruction tokens are embedded with the language model's input embeddings. With a real
-  checkpoint, pre-tokenize with the checkpoint's own tokenizer and build the policy with
-  ``tokenize=False``; the built-in byte-level ids are valid ids but carry no pretrained meaning;
+- the instruction tokens are embedded with the language model's input embeddings; they are the
+  checkpoint's own tokenizer's ids (the policy tokenizes with
+  :class:`~ttp_rl.modules.checkpoint_tokenizer.CheckpointTokenizer`; the built-in byte-level ids
+  would be valid indices without the pretrained meaning);
 - the state and tactile-history tokens (from the policy's encoders, in the language model's width)
   are appended, and the language model runs once with its KV cache on. The per-layer keys/values
   (after its RoPE and QK-norm) are what the action and tactile experts attend to.

@@ -189,10 +189,18 @@ class TTPPolicy(TensorDictModuleBase):
         def rename(key: NestedKey) -> NestedKey:
             return mapping.get(unravel_key(key), key)
 
-        self.tokenizer = InstructionTokenizer(
-            max_len=c.max_text_len, text_key=rename(INSTRUCTION_KEY),
-            tokens_key=rename(INSTRUCTION_TOKENS_KEY),
-            mask_key=rename(INSTRUCTION_TOKENS_MASK_KEY)) if tokenize else None
+        self.tokenizer = None
+        if tokenize:  # a pretrained language model reads its own tokenizer's ids
+            tok_keys = dict(text_key=rename(INSTRUCTION_KEY),
+                            tokens_key=rename(INSTRUCTION_TOKENS_KEY),
+                            mask_key=rename(INSTRUCTION_TOKENS_MASK_KEY))
+            if c.understanding == "internvl":
+                from ttp_rl.modules.checkpoint_tokenizer import CheckpointTokenizer
+
+                self.tokenizer = CheckpointTokenizer(path=c.vlm_path, max_len=c.max_text_len,
+                                                     **tok_keys)
+            else:
+                self.tokenizer = InstructionTokenizer(max_len=c.max_text_len, **tok_keys)
         self.edge = _Edge(observation_specs(c), rename, check_finite)
         self.require = RequireKeys(self.edge.specs)
         self.sample_keys = [rename(ACTION_SAMPLE_KEY)]
@@ -291,9 +299,12 @@ def make_ttp_policy(config: TTPConfig, *, tokenize: bool = True, use_cache: bool
         config: a :class:`TTPConfig` (``TTPConfig.tiny()`` etc.).
 
     Keyword Args:
-        tokenize: prepend an :class:`InstructionTokenizer` (raw strings at
-            ``"language_instruction"``; pre-tokenized input takes precedence). ``False``: the
-            policy reads ``("observation", "instruction_tokens")`` / ``..._mask`` only.
+        tokenize: prepend a tokenizer of the raw strings at ``"language_instruction"``
+            (pre-tokenized input takes precedence): the built-in byte-level
+            :class:`InstructionTokenizer`, or with ``understanding="internvl"`` the checkpoint's
+            own (:class:`~ttp_rl.modules.checkpoint_tokenizer.CheckpointTokenizer`; a
+            checkpoint without one is refused). ``False``: the policy reads
+            ``("observation", "instruction_tokens")`` / ``..._mask`` only.
         use_cache: the sampler's KV cache (``False`` = the packed, recompute-everything schedule).
         num_steps: Euler steps (``None`` = ``config.num_denoise_steps``).
         embodiment: also write the native action chunk of this embodiment (see

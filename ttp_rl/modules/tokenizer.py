@@ -19,7 +19,7 @@ from ttp_rl.keys import INSTRUCTION_KEY, INSTRUCTION_TOKENS_KEY, INSTRUCTION_TOK
 
 __all__ = [
     "PAD_ID", "BOS_ID", "EOS_ID", "VOCAB_SIZE",
-    "tokenize_instructions", "detokenize", "InstructionTokenizer",
+    "tokenize_instructions", "detokenize", "instruction_strings", "InstructionTokenizer",
 ]
 
 PAD_ID, BOS_ID, EOS_ID = 0, 1, 2
@@ -77,7 +77,7 @@ def detokenize(tokens: torch.Tensor) -> list[str]:
     return out
 
 
-def _strings(value, batch_size: torch.Size, key: NestedKey) -> list[str]:
+def instruction_strings(value, batch_size: torch.Size, key: NestedKey) -> list[str]:
     """Flatten a NonTensorData/Stack (or list) of strings to ``prod(batch_size)`` strings."""
     if isinstance(value, NonTensorStack):
         value = value.tolist()
@@ -140,7 +140,7 @@ class InstructionTokenizer(TensorDictModuleBase):
                 f"[*B, T_l] at {self.tokens_key!r}"
             )
         bs = tensordict.batch_size
-        texts = _strings(tensordict.get(self.text_key), bs, self.text_key)
+        texts = instruction_strings(tensordict.get(self.text_key), bs, self.text_key)
         tok, mask = tokenize_instructions(texts, self.max_len, truncate=self.truncate)
         device = tensordict.device
         tok, mask = tok.reshape(*bs, self.max_len), mask.reshape(*bs, self.max_len)  # [*B, T_l]
