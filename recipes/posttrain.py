@@ -138,7 +138,8 @@ def _fit_train_steps(cfg: DictConfig, *, policy, loss, batches, precision, devic
         total.backward()
         policy.zero_grad(set_to_none=True)
 
-    step_s = probe_seconds(train_step, warmup=1, repeats=2) + load_s
+    # one optimisation step is train.accumulate micro-batches
+    step_s = (probe_seconds(train_step, warmup=1, repeats=2) + load_s) * int(t.accumulate)
     budget = fit_steps(max_steps=t.steps, budget_s=float(t.time_budget_s), elapsed_s=0.0,
                        step_s=step_s, eval_s=0.0)
     log.info("steps: %s", budget.reason)
@@ -284,6 +285,7 @@ def run(cfg: DictConfig) -> dict:
                        grad_clip=t.grad_clip, autocast_dtype=bf16, run_dir=run_dir,
                        log_every=t.log_every, logger=logger, extra_tensors=lambda: extra,
                        check_finite_every_step=t.check_finite_every_step,
+                       accumulate=int(t.accumulate),
                        extra_state={"config": OmegaConf.to_container(cfg, resolve=True),
                                     "ttp_config": dataclasses.asdict(config),
                                     ACTOR_STATE_KEY: actor})

@@ -113,7 +113,8 @@ def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision,
         what = ("compiling the training forward and timing a step" if t.compile
                 else "timing a training step")
         with Progress(what, expected="about 75 s on a cold cache" if t.compile else None):
-            step_s = probe_seconds(train_step, warmup=1, repeats=2)
+            # one optimisation step is train.accumulate micro-batches
+            step_s = probe_seconds(train_step, warmup=1, repeats=2) * int(t.accumulate)
         policy.eval()
         with Progress("timing a validation sample"):
             sample_s = probe_seconds(sample, warmup=0, repeats=1)
@@ -301,7 +302,7 @@ def run(cfg: DictConfig) -> dict:
             extra_state={"model": saved_model, "config": OmegaConf.to_container(cfg, resolve=True),
                          "ttp_config": dataclasses.asdict(config), "budget": sized.as_dict()},
             check_compatible=check_compatible, find_unused_parameters=t.find_unused_parameters,
-            check_finite_every_step=t.check_finite_every_step,
+            check_finite_every_step=t.check_finite_every_step, accumulate=int(t.accumulate),
             eval_on_all_ranks=True,  # each rank scores its share of the validation batches
         )
     except TrainingDiverged as e:

@@ -101,3 +101,55 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, every_step):
               check_finite_every_step=every_step)
     assert sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*")) == ["step_00000004"]
     assert ("=nan" in str(e.value)) == every_step  # the failing step's terms, when read at once
+
+
+class _MeanSquare(LossModule):
+    """A deterministic mean-squared-error LossModule (no noise: equal batches, equal losses)."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, td):
+        return TensorDict({"loss_mse": (self.net(td["x"]) - td["y"]).square().mean()})
+
+
+def test_accumulated_micro_batches_step_as_their_union():
+    x, y = _data()
+    big = [TensorDict({"x": x[i:i + 8], "y": y[i:i + 8]}, batch_size=[8]) for i in range(0, 48, 8)]
+    halves = [h for b in big for h in (b[:4], b[4:])]
+    params = []
+    for accumulate, batches in ((1, big), (2, halves)):
+        torch.manual_seed(0)
+        net = torch.nn.Linear(3, 1)
+        opt = torch.optim.SGD(net.parameters(), lr=0.1)
+        res = train(model=net, loss_module=_MeanSquare(net), optimizer=opt, scheduler=None,
+                    batches=lambda start, b=batches: iter(b[start:]), total_steps=6,
+                    accumulate=accumulate, log_every=3, progress=False)
+        assert res.steps == 6
+        params.append([p.detach().clone() for p in net.parameters()])
+    for a, b in zip(*params, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="accumulate must be an int >= 1"):
+        train(model=net, loss_module=_MeanSquare(net), optimizer=opt, scheduler=None,
+              batches=lambda start: iter(big), total_steps=1, accumulate=0, progress=False)
+
+
+def test_resume_with_accumulation_starts_at_the_right_micro_batch(tmp_path):
+    net, loss, opt, sched = _setup()
+    train(model=net, loss_module=loss, optimizer=opt, scheduler=sched, batches=_batches(),
+          total_steps=12, run_dir=tmp_path / "full", checkpoint_every=4, accumulate=2,
+          progress=False)
+    want = [p.detach().clone() for p in net.parameters()]
+    net, loss, opt, sched = _setup()
+    with pytest.raises(KeyboardInterrupt):  # micro-batch 13: step 7's second
+        train(model=net, loss_module=loss, optimizer=opt, scheduler=sched,
+              batches=_batches(fail_at=13), total_steps=12, run_dir=tmp_path / "cut",
+              checkpoint_every=4, accumulate=2, progress=False)
+    net, loss, opt, sched = _setup(seed=99)
+    res = train(model=net, loss_module=loss, optimizer=opt, scheduler=sched, batches=_batches(),
+                total_steps=12, run_dir=tmp_path / "cut", checkpoint_every=4, accumulate=2,
+                progress=False, resume=True)
+    assert res.resumed_from == 4
+    for a, b in zip(want, net.parameters(), strict=True):
+        assert torch.equal(a, b)

@@ -124,6 +124,7 @@ def train(
     find_unused_parameters: bool = False,
     check_finite_every_step: bool = False,
     eval_on_all_ranks: bool = False,
+    accumulate: int = 1,
 ) -> TrainResult:
     """Optimise ``loss_module`` for ``total_steps`` steps.
 
@@ -133,8 +134,9 @@ def train(
             ``loss_*`` terms for a batch; it holds ``model``.
         optimizer / scheduler: built by the caller over ``model``'s parameters (the scheduler
             steps once per optimisation step).
-        batches: ``batches(start_step)`` returns an iterable of batches that begins at that step
-            (see :class:`~ttp_rl.train.data_order.ResumableBatchOrder`); it is called once.
+        batches: ``batches(start)`` returns an iterable of (micro-)batches that begins at
+            batch ``start = step * accumulate`` (see
+            :class:`~ttp_rl.train.data_order.ResumableBatchOrder`); it is called once.
         total_steps: optimisation steps of the whole run (a resumed run stops at the same step).
         dist_info: from :func:`~ttp_rl.train.distributed.init_distributed`.
         grad_clip: max global gradient norm (None: no clipping).
@@ -162,7 +164,15 @@ def train(
             few seconds otherwise (:class:`ttp_rl.progress.Progress`).
         ddp: wrap in ``DistributedDataParallel`` (default: when ``dist_info.distributed``).
         find_unused_parameters: passed to DDP.
+        accumulate: micro-batches per optimisation step (gradient accumulation: the paper's
+            equivalent batch of 128 from smaller ones). Each micro-batch's loss is divided by
+            ``accumulate`` before its backward, so for a loss that is a mean over equal-sized
+            micro-batches the step's gradient is that of their union; under DDP the gradients
+            are all-reduced once, at the last micro-batch (``no_sync`` before it). Steps,
+            scheduler, clipping, logs and checkpoints count optimisation steps.
     """
+    if not (isinstance(accumulate, int) and accumulate >= 1):
+        raise ValueError(f"train: accumulate must be an int >= 1, got {accumulate!r}")
     t0 = time.perf_counter()
     dist_info = dist_info if dist_info is not None else DistInfo()
     device = dist_info.device
@@ -251,22 +261,32 @@ def train(
     bar = None
     if progress and dist_info.is_main:
         bar = Progress("train", total=total_steps, initial=step, unit="step")
-    it: Iterator[TensorDictBase] = iter(batches(step))
+    it: Iterator[TensorDictBase] = iter(batches(step * accumulate))
     model.train()
     window_t, window_n = time.perf_counter(), 0
     # closed also on a diverged loss or an interrupt: no heartbeat outlives the loop
     with bar if bar is not None else nullcontext():
         while step < total_steps:
-            batch = next(it).to(device, non_blocking=True)
             optimizer.zero_grad(set_to_none=True)
-            with _autocast(device, autocast_dtype):
-                total, terms = forward(batch)
-            # [] long on the device: the first step whose loss was not finite (0: none); no sync
-            first_bad = torch.where((first_bad == 0) & ~torch.isfinite(total.detach()),
-                                    step + 1, first_bad)
-            if check_finite_every_step:
-                raise_if_diverged(terms, step + 1)
-            total.backward()
+            summed: dict[str, torch.Tensor] = {}
+            for micro in range(accumulate):
+                batch = next(it).to(device, non_blocking=True)
+                last = micro == accumulate - 1
+                sync = nullcontext() if last or not use_ddp else forward.no_sync()
+                with sync:
+                    with _autocast(device, autocast_dtype):
+                        total, terms = forward(batch)
+                    # [] long on the device: the first step whose loss was not finite (0: none)
+                    first_bad = torch.where((first_bad == 0) & ~torch.isfinite(total.detach()),
+                                            step + 1, first_bad)
+                    if check_finite_every_step:
+                        raise_if_diverged(terms, step + 1)
+                    (total / accumulate if accumulate > 1 else total).backward()
+                window_n += batch.batch_size[0] * dist_info.world_size
+                if accumulate > 1:  # the step's terms: the micro-batches' mean (logged)
+                    summed = {k: summed.get(k, 0.0) + v for k, v in terms.items()}
+            if accumulate > 1:
+                terms = {k: v / accumulate for k, v in summed.items()}
             grad_norm = (
                 torch.nn.utils.clip_grad_norm_(params, grad_clip) if grad_clip is not None else None
             )
@@ -274,7 +294,6 @@ def train(
             if scheduler is not None:
                 scheduler.step()
             step += 1
-            window_n += batch.batch_size[0] * dist_info.world_size
             if step % log_every == 0 or step == total_steps:
                 raise_if_diverged(terms, step)
                 terms = {k: all_reduce_mean(v, dist_info) for k, v in terms.items()}
