@@ -249,6 +249,8 @@ def run(cfg: DictConfig) -> dict:
 
     ds.normalizer = prepare
     policy = make_ttp_policy(config).to(info.device)
+    if t.activation_checkpointing:
+        log.info("activation checkpointing: %s", policy.set_activation_checkpointing(True))
     init["load"] = load_pretrained(policy, checkpoint, config=config) if checkpoint else None
     loss = FlowMatchingLoss(policy.velocity_module, lambda_act=t.lambda_act,
                             lambda_tac=t.lambda_tac, time_distribution=config.time_distribution,

@@ -198,6 +198,8 @@ def run(cfg: DictConfig) -> dict:
              len(test_ds) if test_ds is not None else 0)
 
     policy = make_ttp_policy(config).to(info.device)
+    if cfg.train.activation_checkpointing:  # before compiling: the switch is read at trace time
+        log.info("activation checkpointing: %s", policy.set_activation_checkpointing(True))
     if cfg.train.compile:  # the training forward only; sampling (validation) stays eager
         policy.velocity_values = torch.compile(policy.velocity_values, dynamic=False)
     loss = FlowMatchingLoss(policy, lambda_act=cfg.train.lambda_act,

@@ -56,6 +56,7 @@ train:
                        # overrun it here (one step is timed first; ttp_rl/train/budget.py)
   batch_size: 16
   accumulate: 1        # micro-batches of batch_size per optimisation step (gradient accumulation)
+  activation_checkpointing: false  # true: recompute each layer in the backward (memory for compute)
   # the paper's 1e-4 fine-tunes a 2B model; the tiny one, in 600 CPU steps, needs 1e-3 (as in
   # pretrain_bc.yaml): measured action loss 0.41 after 300 steps at 1e-4, 0.07 after 600 at 1e-3
   lr: 1.0e-3

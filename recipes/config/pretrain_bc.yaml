@@ -60,6 +60,7 @@ train:
   time_budget_s: 570
   batch_size: 16
   accumulate: 1        # micro-batches of batch_size per optimisation step (gradient accumulation)
+  activation_checkpointing: false  # true: recompute each layer in the backward (memory for compute)
   # The paper's 1e-4 is for fine-tuning a pre-initialised 2B VLM for 150k steps; the tiny model,
   # trained from scratch in a few hundred CPU steps, learns far too slowly with it (measured at
   # step 100: MPJPE 180 mm vs 120 mm, tactile error 0.30 vs 0.15). train.lr=1e-4 is the paper's.

@@ -205,3 +205,27 @@ def test_state_dict_holds_each_weight_once(micro_factory):
     assert len(ptrs) == len(set(ptrs))
     # the velocity module trains the very parameters the sampler uses
     assert {id(p) for p in policy.velocity_module.parameters()} == {id(p) for p in policy.parameters()}
+
+
+def test_activation_checkpointing_gives_the_same_gradients(micro_factory):
+    cfg = micro_factory()
+    policy = make_ttp_policy(cfg)
+    g = torch.Generator().manual_seed(0)
+    td = make_fake_batch(cfg, 3, generator=g)
+    td.set(keys.ACTION_NOISE_KEY, torch.randn(3, cfg.chunk, 200, generator=g))
+    td.set(keys.ACTION_FLOW_TIME_KEY, torch.rand(3, generator=g))
+    td.set(keys.TACTILE_NOISE_KEY, torch.randn(3, cfg.chunk, 2, 351, generator=g))
+    td.set(keys.TACTILE_FLOW_TIME_KEY, torch.rand(3, generator=g))
+    loss = FlowMatchingLoss(policy)
+    grads = []
+    for enabled in (False, True):
+        assert policy.set_activation_checkpointing(enabled) == ["understanding", "experts"]
+        policy.zero_grad(set_to_none=True)
+        torch.manual_seed(0)  # MPG's directions
+        out = loss(td.clone())
+        (out["loss_action"] + out["loss_tactile"]).backward()
+        grads.append({n: p.grad.clone() for n, p in policy.named_parameters()
+                      if p.grad is not None})
+    assert grads[0].keys() == grads[1].keys() and len(grads[0]) > 10
+    for name, grad in grads[0].items():
+        torch.testing.assert_close(grads[1][name], grad, rtol=1e-5, atol=1e-6, msg=name)

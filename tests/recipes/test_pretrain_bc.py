@@ -158,9 +158,11 @@ def test_resume_with_another_model_config_is_refused(dataset, tmp_path):
 def test_torchrun_two_processes(dataset, tmp_path):
     """Two ranks train and validate together: each scores one of the 2 validation batches and
     the sums are all-reduced, so the noise-free baselines equal one process's on both batches.
-    Two micro-batches a step: the first backward under DDP's no_sync, the second all-reduced."""
+    Two micro-batches a step (the first backward under DDP's no_sync, the second all-reduced),
+    every layer recomputed in the backward (activation checkpointing)."""
     run_dir = tmp_path / "ddp"
-    args = [f"data.path={dataset}", "train.steps=2", *SMALL, "eval.batches=2", "train.accumulate=2"]
+    args = [f"data.path={dataset}", "train.steps=2", *SMALL, "eval.batches=2", "train.accumulate=2",
+            "train.activation_checkpointing=true"]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
            str(RECIPE), f"run_dir={run_dir}", *args]
     proc = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600)

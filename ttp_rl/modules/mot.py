@@ -24,6 +24,7 @@ from collections.abc import Mapping
 from typing import NamedTuple
 
 import torch
+import torch.utils.checkpoint
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
@@ -95,6 +96,9 @@ class MixtureOfTransformers(TensorDictModuleBase):
         self.time, self.action, self.tactile, self.gate = time, action, tactile, gate
         self.joint = JointAttention(heads, kv_heads, head_dim)
         self.tactile_residual = tactile_residual
+        #: recompute each joint layer in the backward (activation checkpointing; the cached path
+        #: of :meth:`velocity`, which training runs)
+        self.checkpoint_layers = False
         depths = {len(e.layers) for e in self.experts}
         if len(depths) != 1:
             raise ValueError(f"MixtureOfTransformers: the experts have {sorted(depths)} layers; "
@@ -248,9 +252,15 @@ class MixtureOfTransformers(TensorDictModuleBase):
         layer_keys, layer_values = ctx.keys, ctx.values
         if isinstance(layer_keys, torch.Tensor):
             layer_keys, layer_values = layer_keys.unbind(1), layer_values.unbind(1)
+        recompute = self.checkpoint_layers and torch.is_grad_enabled() and write_at is None
         for i in range(self.depth):
-            xa = self.joint(xa, weights[i], layer_keys[i], layer_values[i], key_bias,
-                            write_at=write_at)
+            if recompute:
+                xa = torch.utils.checkpoint.checkpoint(
+                    self.joint, xa, weights[i], layer_keys[i], layer_values[i], key_bias,
+                    use_reentrant=False)
+            else:
+                xa = self.joint(xa, weights[i], layer_keys[i], layer_values[i], key_bias,
+                                write_at=write_at)
         return self._end(xa, amask, weights[-1][0], times, xs, [tau_act, tau_tac],
                          [anchor_act, anchor_tac], tactile_available, is_pad, directions)
 

@@ -39,6 +39,7 @@ torch.Size([2, 4, 200])
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Mapping
 
 import torch
@@ -90,6 +91,8 @@ from ttp_rl.modules.sampler import FlowSampler
 from ttp_rl.modules.tokenizer import InstructionTokenizer
 
 __all__ = ["make_ttp_policy", "TTPPolicy", "observation_specs"]
+
+logger = logging.getLogger(__name__)
 
 
 def observation_specs(config: TTPConfig) -> list[InputSpec]:
@@ -240,6 +243,25 @@ class TTPPolicy(TensorDictModuleBase):
         if self.experts.gate is not None:
             comps["gate"] = self.experts.gate
         return comps
+
+    def set_activation_checkpointing(self, enabled: bool = True) -> list[str]:
+        """Recompute every transformer layer in the backward instead of storing its activations
+        (``torch.utils.checkpoint``, non-reentrant: the same gradients, about one more forward
+        of compute, activation memory of one layer instead of all): the built-in understanding
+        expert's layers and the experts' joint layers. Returns the components switched; an
+        understanding backbone without the switch (InternVL: use its own
+        ``gradient_checkpointing_enable``) is left as it is, and named in the log."""
+        switched = []
+        backbone = getattr(self.understanding, "module", self.understanding)
+        if hasattr(backbone, "checkpoint_layers"):
+            backbone.checkpoint_layers = bool(enabled)
+            switched.append("understanding")
+        else:
+            logger.info("activation checkpointing: %s has no per-layer switch; left as it is",
+                        type(backbone).__name__)
+        self.experts.checkpoint_layers = bool(enabled)
+        switched.append("experts")
+        return switched
 
     def describe(self) -> str:
         """The components with their module class, keys and parameter counts, as a table."""

@@ -17,6 +17,7 @@ experts attend to, and what the sampler caches), and its key mask ``[B, N_q]``. 
 from __future__ import annotations
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 
 from ttp_rl.modules.transformer import TransformerBlock, attention_bias
@@ -36,6 +37,9 @@ class BuiltinUnderstanding(nn.Module):
     """
 
     supports_packed = True
+    #: recompute each layer in the backward instead of keeping its activations (activation
+    #: checkpointing; :meth:`ttp_rl.modules.policy.TTPPolicy.set_activation_checkpointing`)
+    checkpoint_layers = False
 
     def __init__(self, *, width: int, depth: int, heads: int, kv_heads: int, head_dim: int,
                  mlp_hidden: int) -> None:
@@ -56,6 +60,8 @@ class BuiltinUnderstanding(nn.Module):
         for i, block in enumerate(self.blocks):
             if i == len(self.blocks) - 1:
                 _, k, v = block.qkv(x)
+            elif self.checkpoint_layers and torch.is_grad_enabled():
+                x, (k, v) = torch.utils.checkpoint.checkpoint(block, x, bias, use_reentrant=False)
             else:
                 x, (k, v) = block(x, bias)
             ks.append(k)  # [B, H_kv, N_q, D]
