@@ -12,17 +12,24 @@ from __future__ import annotations
 
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["VOLATILE", "result_config"]
+__all__ = ["VOLATILE", "NEUTRAL", "result_config"]
 
 #: dotted keys that do not shape a run's result
 VOLATILE = ("run_dir", "threads", "resume", "log", "demos.cache_dir", "pretrain.search_dir",
-            "data.cache_dir", "data.num_workers")
+            "data.cache_dir", "data.num_workers", "train.activation_checkpointing",
+            "train.check_finite_every_step")
+#: keys added to the configs later -> the value that reproduces the runs from before them
+NEUTRAL = {"train.accumulate": 1, "train.tactile_weighting": "velocity"}
 
 
-def result_config(cfg: DictConfig, *, drop: tuple[str, ...] = VOLATILE) -> dict:
-    """``cfg`` resolved into a plain dict, without the :data:`VOLATILE` keys (JSON-able)."""
+def result_config(cfg: DictConfig, *, drop: tuple[str, ...] = VOLATILE,
+                  neutral: dict | None = None) -> dict:
+    """``cfg`` resolved into a plain dict, without the :data:`VOLATILE` keys and the
+    :data:`NEUTRAL` ones at their neutral value (JSON-able)."""
     cfg = cfg.copy()
     OmegaConf.set_struct(cfg, False)
+    neutral = NEUTRAL if neutral is None else neutral
+    drop = (*drop, *(k for k, v in neutral.items() if OmegaConf.select(cfg, k) == v))
     for dotted in drop:
         *parents, leaf = dotted.split(".")
         node = cfg

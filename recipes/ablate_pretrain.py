@@ -108,7 +108,7 @@ def run(cfg: DictConfig) -> dict:
         # changed default is new cells (recipes/_cell_config.py)
         overrides = cell_overrides(cfg, *parse(cell))
         composed = compose("pretrain_bc", overrides=[*overrides, f"seed={cell.seed}"])
-        return {"overrides": overrides, "data": data, "config": result_config(composed)}
+        return {"data": data, "config": result_config(composed)}
 
     def compute(cell, folder: Path) -> dict:
         variant, fraction = parse(cell)

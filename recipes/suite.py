@@ -111,29 +111,22 @@ def resolve_suite_init(cfg: DictConfig, task: str, extra: list[str], episodes: i
 
 def cell_settings(cfg: DictConfig, cell, *, extra: list[str], episodes: int, init: str) -> dict:
     """What shapes a cell's result, hashed into its cache key (:func:`ttp_rl.suite.cells.cell_key`):
-    the episodes, the evaluation seed, its posttrain overrides (an expert's: only the task's), the
-    checkpoint a trained cell starts from, the task's ``revision`` (``TaskSpec.revision``) and the
-    composed posttrain config (:func:`_cell_config.result_config`; an expert's: its task, eval and
-    history settings), so a cell of a task redesigned or a default changed since is refused, not
-    reused."""
+    the episodes, the evaluation seed, the checkpoint a trained cell starts from, the task's
+    ``revision`` (``TaskSpec.revision``) and the composed posttrain config of its overrides
+    (:func:`_cell_config.result_config`; an expert's: its task, eval and history settings), so a
+    cell of a task redesigned or a default changed since is refused, not reused."""
     from _cell_config import result_config
 
     from ttp_rl.envs.tasks import get_task
-    from ttp_rl.suite.cells import UNTRAINED
 
     base = _cell_overrides(cfg, cell.task, extra, episodes)
-    overrides = base
-    if cell.policy in UNTRAINED:  # only the task's settings shape an expert's episodes
-        overrides = [o for o in overrides if o.startswith(("task", "eval.seed=",
-                                                           "eval.episodes_per_split=",
-                                                           "eval.max_episode_steps="))]
-    s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed), "overrides": overrides,
+    s = {"episodes": episodes, "eval_seed": int(cfg.eval_seed),
          "task_revision": int(get_task(cell.task).revision)}
     if cell.policy in TRAINED:
         s["init"] = init if "{init}" in " ".join(TRAINED[cell.policy]) else "none"
         variant = [o.format(init=init) for o in TRAINED[cell.policy]]
         s["config"] = result_config(compose_posttrain([*base, *variant, f"seed={cell.seed}"]))
-    else:
+    else:  # only the task's settings shape an expert's episodes
         full = result_config(compose_posttrain(base))
         s["config"] = {"task": full["task"], "eval": full["eval"],
                        "history": full["data"]["history"], "stride": full["data"]["stride"]}

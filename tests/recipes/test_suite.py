@@ -68,6 +68,10 @@ def test_a_cell_of_a_task_redesigned_or_a_default_changed_since_has_another_key(
         other = settings(ttp, ["train.lr=3e-4"])  # what a changed default does too
         assert other["config"]["train"]["lr"] == 3e-4 and "run_dir" not in other["config"]
         assert other["config"] != now[ttp]["config"]
+        # a switch added since, at the value of the runs before it: the cached cells still fit
+        assert settings(ttp, ["train.accumulate=1", "train.activation_checkpointing=true"]) \
+            == now[ttp]
+        assert settings(ttp, ["train.accumulate=2"])["config"]["train"]["accumulate"] == 2
 
 
 @pytest.mark.sim
