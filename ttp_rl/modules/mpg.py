@@ -1,4 +1,5 @@
-"""Tactile-Action Manifold-Preserving Gating (MPG), the paper's Eq. "mpg".
+"""Tactile-Action Manifold-Preserving Gating (MPG): the paper's Eq. "mpg" (the gate and the
+residual enhancement), applied where ttp_rl's layout puts it (see "Where it acts").
 
 Given the flow-time-dependent context ``H`` (the answer tokens' features before velocity
 decoding) and noise-free action / tactile anchors ``Z^act, Z^tac`` (mean-pooled token embeddings
@@ -15,6 +16,20 @@ Deliberate differences from Being-H0.5's code (their DiG-Flow port), following t
 - the anchors are the **noise-free** chunks' embeddings (the experts' input encoders at flow time
   1), not embeddings encoded at the noise-end timestep;
 - with the tactile expert switched off there is no tactile anchor and ``D = D_act``.
+
+Where it acts (a deviation, not the paper's text). The paper's ``H_{t,tau}`` is "the suffix token
+features projected to the VLM hidden space, including proprioceptive state, tactile observation,
+noisy action, and noisy tactile prediction token features", gated before velocity decoding;
+Being-H0.5's code gates the projected suffix before the transformer. ttp_rl puts the state and
+tactile-observation tokens in the query ``S_Q`` (the paper's query/answer split, Section
+"Architecture"), so its suffix is the answer tokens alone, and
+:class:`~ttp_rl.modules.mot.MixtureOfTransformers` gates their final-layer features, after the
+last joint layer and before the velocity heads: the state and tactile-observation tokens are not
+gated. The anchors (:meth:`~ttp_rl.modules.mot.MixtureOfTransformers.velocity`'s
+``anchor_act`` / ``anchor_tac``) are the clean target chunks in training
+(:class:`~ttp_rl.objectives.FlowMatchingLoss`); at sampling time no clean chunk exists and the
+sampler anchors on the previous Euler step's clean-chunk estimate (the noise itself at the first
+step, :mod:`ttp_rl.modules.sampler`), a noisier anchor than training's.
 
 The mean-pooled anchor is a single point, so each direction's sorted-projection distance is the
 mean squared difference between the ``N`` token projections and the anchor's projection. It is
