@@ -113,18 +113,24 @@ def test_bad_training_batch_names_the_key(micro_factory):
         loss(td)
 
 
+def _fixed_noise_batch(cfg, b):
+    """A fake training batch with its noise and flow times set (the loss uses them as given)."""
+    g = torch.Generator().manual_seed(0)
+    batch = make_fake_batch(cfg, b, generator=g)
+    batch.set(keys.ACTION_NOISE_KEY, torch.randn(b, cfg.chunk, 200, generator=g))
+    batch.set(keys.ACTION_FLOW_TIME_KEY, torch.rand(b, generator=g))
+    batch.set(keys.TACTILE_NOISE_KEY, torch.randn(b, cfg.chunk, 2, 351, generator=g))
+    batch.set(keys.TACTILE_FLOW_TIME_KEY, torch.rand(b, generator=g))
+    return batch
+
+
 def test_whole_policy_overfits_one_batch(micro_factory):
     torch.manual_seed(0)
     cfg = micro_factory(heads=4)
     policy = make_ttp_policy(cfg)
     loss_fn = FlowMatchingLoss(policy)
-    g = torch.Generator().manual_seed(0)
-    batch = make_fake_batch(cfg, 4, generator=g)
     # fixed noise and flow times turn flow matching into a regression the model can fit exactly
-    batch.set(keys.ACTION_NOISE_KEY, torch.randn(4, cfg.chunk, 200, generator=g))
-    batch.set(keys.ACTION_FLOW_TIME_KEY, torch.rand(4, generator=g))
-    batch.set(keys.TACTILE_NOISE_KEY, torch.randn(4, cfg.chunk, 2, 351, generator=g))
-    batch.set(keys.TACTILE_FLOW_TIME_KEY, torch.rand(4, generator=g))
+    batch = _fixed_noise_batch(cfg, 4)
     opt = torch.optim.Adam(loss_fn.parameters(), lr=1e-2)
     losses = []
     for _ in range(50):
@@ -210,12 +216,7 @@ def test_state_dict_holds_each_weight_once(micro_factory):
 def test_activation_checkpointing_gives_the_same_gradients(micro_factory):
     cfg = micro_factory()
     policy = make_ttp_policy(cfg)
-    g = torch.Generator().manual_seed(0)
-    td = make_fake_batch(cfg, 3, generator=g)
-    td.set(keys.ACTION_NOISE_KEY, torch.randn(3, cfg.chunk, 200, generator=g))
-    td.set(keys.ACTION_FLOW_TIME_KEY, torch.rand(3, generator=g))
-    td.set(keys.TACTILE_NOISE_KEY, torch.randn(3, cfg.chunk, 2, 351, generator=g))
-    td.set(keys.TACTILE_FLOW_TIME_KEY, torch.rand(3, generator=g))
+    td = _fixed_noise_batch(cfg, 3)
     loss = FlowMatchingLoss(policy)
     grads = []
     for enabled in (False, True):
