@@ -126,3 +126,32 @@ def test_a_checkpoint_without_its_tokenizer_is_refused(checkpoint, micro_factory
     with pytest.raises(FileNotFoundError, match="no tokenizer .* tokenize=False"):
         make_ttp_policy(cfg)
     assert make_ttp_policy(cfg, tokenize=False).tokenizer is None  # pre-tokenized input
+
+
+def test_the_answer_is_rotated_as_the_language_model_rotates(checkpoint, micro_factory):
+    """The experts' queries and keys get the checkpoint's own RoPE at the positions after the
+    query (and the built-in backbone, whose keys have no RoPE, gets none)."""
+    from transformers.models.qwen3.modeling_qwen3 import apply_rotary_pos_emb
+
+    from ttp_rl.modules.transformer import _rotate
+
+    cfg = micro_factory(understanding="internvl", vlm_path=checkpoint, heads=4, expert_width=32)
+    policy = make_ttp_policy(cfg)
+    assert make_ttp_policy(micro_factory()).experts.rotary is None
+    backbone = policy.understanding.module
+    n, offset = 6, 11
+    cos, sin = policy.experts.rotary(n, offset, dtype=torch.float32, device=torch.device("cpu"))
+    assert cos.shape == sin.shape == (n, backbone.head_dim)
+    lm = backbone.model.language_model
+    q, k = torch.randn(2, 1, 4, n, backbone.head_dim).unbind(0)  # [1, H, n, D]
+    ref_cos, ref_sin = lm.rotary_emb(q, torch.arange(offset, offset + n)[None])
+    want_q, want_k = apply_rotary_pos_emb(q, k, ref_cos, ref_sin)
+    torch.testing.assert_close(_rotate(q, cos, sin), want_q)
+    torch.testing.assert_close(_rotate(k, cos, sin), want_k)
+    # rotated this way, a query-key logit depends on their offset alone
+    a, b = policy.experts.rotary(2, 40, dtype=torch.float32, device=torch.device("cpu"))
+    c, d = policy.experts.rotary(2, 90, dtype=torch.float32, device=torch.device("cpu"))
+    x, y = torch.randn(2, backbone.head_dim).unbind(0)
+    near = (_rotate(x, a[1], b[1]) * _rotate(y, a[0], b[0])).sum()
+    far = (_rotate(x, c[1], d[1]) * _rotate(y, c[0], d[0])).sum()
+    torch.testing.assert_close(near, far, rtol=1e-4, atol=1e-4)

@@ -206,6 +206,9 @@ def build_components(config: TTPConfig, *, time: TimeEmbedding | None = None,
         time=time, action=built["action_expert"], tactile=built["tactile_expert"],
         gate=built["gate"], heads=c.heads, kv_heads=kv_heads, head_dim=head_dim,
         tactile_residual=c.tactile_residual)
+    if c.understanding == "internvl":  # the answer's queries/keys made as the context keys were
+        backbone = getattr(built["understanding"], "module", built["understanding"])
+        built["experts"].rotary = getattr(backbone, "answer_rotary", None)
     return built
 
 

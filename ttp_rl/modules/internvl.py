@@ -18,8 +18,11 @@ How the query is run (the paper's understanding expert, as in Being-H0.5):
   (after its RoPE and QK-norm) are what the action and tactile experts attend to.
 
 Differences from the built-in backbone: the language model is causal within the query (as in
-Being-H0.5), and the experts' queries carry no RoPE (they attend to the cached, already rotated
-keys; answer positions come from the experts' learned position embeddings). The packed schedule
+Being-H0.5); the answer tokens' queries and keys are made the way the cached keys were: RMS-
+normalised per head (Qwen3's QK-norm, here without a learned gain) and rotated with the language
+model's own RoPE at the positions after the query (:meth:`InternVLUnderstanding.answer_rotary`,
+applied by :class:`~ttp_rl.modules.transformer.JointAttention`), so an answer query meets the
+rotated context keys at their relative offsets, as one packed sequence would. The packed schedule
 is not available, so ``use_cache=False`` re-encodes the query every step.
 """
 
@@ -106,6 +109,17 @@ class InternVLUnderstanding(nn.Module):
             raise FileNotFoundError(
                 f"no InternVL checkpoint (HF format) in {path!r}: {err}") from err
         return cls(model, num_views=num_views)
+
+    def answer_rotary(self, n: int, offset: int, *, dtype: torch.dtype,
+                      device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        """The language model's own rotary embedding at positions ``offset .. offset + n - 1``:
+        ``(cos, sin)``, each ``[n, D]``. The query ran with the positions ``0 .. N_q - 1`` (no
+        ``position_ids`` given: transformers counts every slot, padding included), so the answer
+        tokens continue at ``offset = N_q``, action tokens first, as one packed sequence."""
+        pos = torch.arange(offset, offset + n, device=device)[None]  # [1, n]
+        probe = torch.empty(1, n, self.head_dim, device=device, dtype=dtype)
+        cos, sin = self.model.language_model.rotary_emb(probe, pos)  # [1, n, D] each
+        return cos[0], sin[0]
 
     def _pixels(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 ``[B, V, 3, H, W]`` -> normalised float ``[B V, 3, S, S]``."""

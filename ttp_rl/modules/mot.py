@@ -99,6 +99,10 @@ class MixtureOfTransformers(TensorDictModuleBase):
         #: recompute each joint layer in the backward (activation checkpointing; the cached path
         #: of :meth:`velocity`, which training runs)
         self.checkpoint_layers = False
+        #: ``rotary(n, offset, dtype=, device=) -> (cos, sin) [n, D]``: the answer tokens' RoPE
+        #: where the context keys were rotated (InternVL's language model; None: no RoPE, as the
+        #: built-in understanding expert's keys have none)
+        self.rotary = None
         depths = {len(e.layers) for e in self.experts}
         if len(depths) != 1:
             raise ValueError(f"MixtureOfTransformers: the experts have {sorted(depths)} layers; "
@@ -252,15 +256,19 @@ class MixtureOfTransformers(TensorDictModuleBase):
         layer_keys, layer_values = ctx.keys, ctx.values
         if isinstance(layer_keys, torch.Tensor):
             layer_keys, layer_values = layer_keys.unbind(1), layer_values.unbind(1)
+        rotary = None
+        if self.rotary is not None:  # the answer continues the query's positions
+            rotary = self.rotary(amask.shape[1], ctx.mask.shape[1], dtype=xa.dtype,
+                                 device=xa.device)
         recompute = self.checkpoint_layers and torch.is_grad_enabled() and write_at is None
         for i in range(self.depth):
             if recompute:
                 xa = torch.utils.checkpoint.checkpoint(
                     self.joint, xa, weights[i], layer_keys[i], layer_values[i], key_bias,
-                    use_reentrant=False)
+                    rotary=rotary, use_reentrant=False)
             else:
                 xa = self.joint(xa, weights[i], layer_keys[i], layer_values[i], key_bias,
-                                write_at=write_at)
+                                write_at=write_at, rotary=rotary)
         return self._end(xa, amask, weights[-1][0], times, xs, [tau_act, tau_tac],
                          [anchor_act, anchor_tac], tactile_available, is_pad, directions)
 

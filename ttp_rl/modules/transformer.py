@@ -169,6 +169,12 @@ class ExpertLayer(nn.Module):
                 init_expert_weight(getattr(self, name))
 
 
+def _rotate(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """RoPE in the half-rotation convention (Qwen's / Llama's): ``x cos + rot(x) sin``."""
+    half = x.shape[-1] // 2
+    return x * cos + torch.cat([-x[..., half:], x[..., :half]], -1) * sin
+
+
 def expert_linear(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """``E`` independent linear maps in one ``bmm``: ``x [E, B, K, in] @ weight [E, in, out]`` ->
     ``[E, B, K, out]``."""
@@ -193,15 +199,20 @@ class JointAttention:
     def __init__(self, heads: int, kv_heads: int, head_dim: int) -> None:
         self.heads, self.kv_heads, self.head_dim = heads, kv_heads, head_dim
 
-    def _project(self, x: torch.Tensor, w_qkv: torch.Tensor):
+    def _project(self, x: torch.Tensor, w_qkv: torch.Tensor, rotary=None):
         """``x [E, B, K, W_e]`` -> per-expert ``q [E, B, K, H, D]``, ``k, v [E, B, K, H_kv, D]``
-        (views of one projection)."""
+        (views of one projection). ``rotary = (cos, sin)``, each ``[E K, D]``: ``q`` and ``k``
+        RMS-normalised over ``D`` and rotated (RoPE, the half-rotation convention) at the answer
+        tokens' positions, expert-major (see :mod:`ttp_rl.modules.internvl`)."""
         e, b, n, _ = x.shape
         qkv = expert_linear(F.rms_norm(x, (x.shape[-1],), eps=1e-6), w_qkv)  # [E, B, K, (H + 2 H_kv) D]
         hd = self.head_dim
         q, k, v = qkv.split([self.heads * hd, self.kv_heads * hd, self.kv_heads * hd], -1)
-        return (q.view(e, b, n, self.heads, hd), k.view(e, b, n, self.kv_heads, hd),
-                v.view(e, b, n, self.kv_heads, hd))
+        q, k = q.view(e, b, n, self.heads, hd), k.view(e, b, n, self.kv_heads, hd)
+        if rotary is not None:
+            cos, sin = (t.view(e, 1, n, 1, hd).to(q.dtype) for t in rotary)  # [E, 1, K, 1, D]
+            q, k = (_rotate(F.rms_norm(t, (hd,), eps=1e-6), cos, sin) for t in (q, k))
+        return q, k, v.view(e, b, n, self.kv_heads, hd)
 
     @staticmethod
     def _merge(t: torch.Tensor) -> torch.Tensor:
@@ -209,9 +220,9 @@ class JointAttention:
         e, b, n, h, d = t.shape
         return t.permute(1, 3, 0, 2, 4).reshape(b, h, e * n, d)
 
-    def qkv(self, x: torch.Tensor, weights: tuple[torch.Tensor, ...]):
+    def qkv(self, x: torch.Tensor, weights: tuple[torch.Tensor, ...], rotary=None):
         """``x [E, B, K, W_e]`` -> ``q [B, H, E K, D]``, ``k, v [B, H_kv, E K, D]``."""
-        return tuple(self._merge(t) for t in self._project(x, weights[0]))
+        return tuple(self._merge(t) for t in self._project(x, weights[0], rotary))
 
     def finish(self, x: torch.Tensor, attn: torch.Tensor,
                weights: tuple[torch.Tensor, ...]) -> torch.Tensor:
@@ -225,7 +236,7 @@ class JointAttention:
 
     def __call__(self, x: torch.Tensor, weights: tuple[torch.Tensor, ...], ctx_k: torch.Tensor,
                  ctx_v: torch.Tensor, key_mask: torch.Tensor, *,
-                 write_at: int | None = None) -> torch.Tensor:
+                 write_at: int | None = None, rotary=None) -> torch.Tensor:
         """Answer tokens ``x [E, B, K, W_e]`` over cached ``ctx_k, ctx_v [B, H_kv, N_q, D]``.
 
         ``weights``: this layer's :data:`EXPERT_WEIGHTS`, stacked ``[E, in, out]``.
@@ -233,14 +244,14 @@ class JointAttention:
         answer keys; padding False), or its :func:`attention_bias`, built once per forward
         rather than per layer. ``write_at = N_q``: ``ctx_k, ctx_v`` are buffers
         ``[B, H_kv, N_q + E K, D]`` and the answer's keys/values are written into their tail in
-        place (inference only) instead of being concatenated.
+        place (inference only) instead of being concatenated. ``rotary``: see :meth:`_project`.
         """
         if write_at is None:
-            q, k, v = self.qkv(x, weights)
+            q, k, v = self.qkv(x, weights, rotary)
             k = torch.cat([ctx_k, k], dim=2)  # [B, H_kv, N_q + E K, D]
             v = torch.cat([ctx_v, v], dim=2)
         else:  # the answer's keys/values go straight into the buffers' tail: one copy each
-            q, k, v = self._project(x, weights[0])  # [E, B, K, h, D]
+            q, k, v = self._project(x, weights[0], rotary)  # [E, B, K, h, D]
             e, b, n = k.shape[:3]
             for new_kv, buf in ((k, ctx_k), (v, ctx_v)):  # [B, H_kv, E, K, D] views of the tail
                 buf[:, :, write_at:].view(b, self.kv_heads, e, n, self.head_dim).copy_(
