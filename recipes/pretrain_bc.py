@@ -75,10 +75,13 @@ def _summary(initial: dict, final: dict, steps: int, wall_s: float) -> str:
     return "\n".join(rows)
 
 
-def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision, info, run_dir):
+def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision, info, run_dir,
+               test_batches: int = 0):
     """``train.steps``, or fewer where they would overrun ``train.time_budget_s`` here: one
     training step and one validation sampling call are timed (no optimiser step, the RNG
-    restored, so the run is the same as without the probe). A resumed run keeps its steps."""
+    restored, so the run is the same as without the probe). ``test_batches``: the test split's
+    batches scored once at the end (their sampling counted in the budget too). A resumed run
+    keeps its steps."""
     from ttp_rl.progress import Progress
     from ttp_rl.train.budget import StepBudget, fit_steps, probe_seconds
     from ttp_rl.train.checkpoint import checkpoint_state, latest_checkpoint
@@ -128,9 +131,10 @@ def _fit_steps(cfg: DictConfig, *, policy, loss, batches, val_loader, precision,
             note = (f"; validation on {n} of {eval_batches} batches (all {eval_batches} would take "
                     f"{eval_batches * per_batch_s:.0f} s, over {EVAL_SHARE:.0%} of the budget)")
             eval_batches = n
+        test_s = test_batches * e.num_samples * sample_s  # the held-out test split, once
         budget = fit_steps(max_steps=t.steps, budget_s=float(t.time_budget_s),
                            elapsed_s=time.perf_counter() - _T_START, step_s=step_s,
-                           eval_s=eval_batches * per_batch_s)
+                           eval_s=eval_batches * per_batch_s + test_s)
         budget = dataclasses.replace(budget, eval_batches=eval_batches, reason=budget.reason + note)
         log.info("steps: %s", budget.reason)
     if info.distributed:
@@ -273,8 +277,12 @@ def run(cfg: DictConfig) -> dict:
                                            num_workers=d.num_workers,
                                            generator=torch.Generator().manual_seed(cfg.seed))
 
+    n_test = 0  # the test split's batches scored at the end (human samples only are scored)
+    if test_ds is not None and human:
+        n_test = -(-len(test_ds) // cfg.eval.batch_size)
+        n_test = min(n_test, cfg.eval.test_batches or n_test)
     sized = _fit_steps(cfg, policy=policy, loss=loss, batches=batches, val_loader=val_loader,
-                       precision=precision, info=info, run_dir=run_dir)
+                       precision=precision, info=info, run_dir=run_dir, test_batches=n_test)
     saved_model = OmegaConf.to_container(cfg.model, resolve=True)
 
     def check_compatible(saved: dict) -> None:

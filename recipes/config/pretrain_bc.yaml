@@ -41,8 +41,10 @@ data:
   stride: 8            # d
   fraction: 1.0        # data-scaling ablation: 0.1 | 0.25 | 0.5 | 0.75 | 1.0 of the train episodes
   val_fraction: 0.1
-  test_fraction: 0.0   # > 0: that share of episodes held out (the same for every seed) and scored
-                       # once at the end (metrics.json "test"); recipes/ablate_pretrain.py uses 0.1
+  # that share of the episodes held out (the same for every seed: ttp_rl.data.samples.
+  # TEST_SPLIT_SEED) and scored once at the end (metrics.json "test", what the README reports);
+  # validation ("initial" / "final") is for tuning. 0: no test split (the splits of before)
+  test_fraction: 0.1
   num_workers: 0       # DataLoader workers (0 is fastest on 2 cores: see benchmarks/bench_data.py)
   normalization: quantile  # quantile (q01/q99 -> [-1, 1]) | mean_std | min_max
   delta_actions: true  # chunks relative to the current state (openpi's DeltaActions); see ttp_rl/spaces/delta.py
