@@ -74,3 +74,15 @@ def test_a_report_of_part_of_the_cells_says_so_in_the_claims():
             "Pick/ttp_scratch-seed0, Peel/ttp-seed0." in block)
     assert "**Incomplete: 8 of 21 cells finished**" in block
     assert "Incomplete" not in claims_block(_suite(), _ablation())
+
+
+def test_task_progress_compares_policies_only_over_the_same_tasks():
+    """A category mean of one policy over tasks the other has not finished does not compare."""
+    suite = _suite()
+    recs = [r for r in _records() if not (r["task"] == "Peel" and r["policy"] == "ttp")] + [
+        *(_record("Pick", "blind", s, [0, 0, 0, 0], steps=300) for s in (0, 1)),
+        *(_record("Peel", "blind", s, [0] * 4, cm=[3.0, 4.0, 5.0, 4.0], steps=300)
+          for s in (0, 1))]
+    part = build_report(recs, tasks=TASKS, settings={"tasks": list(TASKS), "seeds": [0, 1]})
+    assert "not comparable yet: ttp on Pick, blind on Pick, Peel" in claims_block(part, None)
+    assert "not comparable yet" not in claims_block(suite, None)  # the same tasks: compared

@@ -75,13 +75,20 @@ def _pair_claim(suite: Mapping, pair: str, title: str, paper: str, command: str)
         pa, pb = body["policies"].get(a), body["policies"].get(b)
         if pa and pb:
             for split in ("id", "ood"):
-                if pa.get(split) and pb.get(split):
-                    rows.append(f"| {cat} | {split.upper()} | "
-                                f"{format_score(pa[split], 'success')} | "
-                                f"{format_score(pb[split], 'success')} |")
+                if not (pa.get(split) and pb.get(split)):
+                    continue
+                ta, tb = pa[split].get("tasks"), pb[split].get("tasks")
+                if ta != tb:  # means over other task sets do not compare
+                    rows.append(f"| {cat} | {split.upper()} | not comparable yet: {a} on "
+                                f"{', '.join(ta or [])}, {b} on {', '.join(tb or [])} | |")
+                    continue
+                rows.append(f"| {cat} | {split.upper()} | "
+                            f"{format_score(pa[split], 'success')} | "
+                            f"{format_score(pb[split], 'success')} |")
     if rows:
         lines += ["", "Task progress (the score over the scripted expert's on the same "
-                  "episodes, mean over the category's tasks, 95% bootstrap):", "",
+                  "episodes, mean over the category's tasks both policies have finished, 95% "
+                  "bootstrap):", "",
                   f"| category | split | {a} | {b} |", "|---|---|---|---|", *rows]
     return lines + [""]
 
