@@ -51,3 +51,38 @@ def test_the_hand_blowup_probe_caps_the_hand_targets_change():
     out = probe.main(["SoftHard", "--episodes", "1", "--max-steps", "8", "--caps", "none,0.05"])
     assert set(out["caps"]) == {"None", "0.05"}
     assert all(c["physics_unstable"] in (0, 1) for c in out["caps"].values())
+
+
+@pytest.mark.sim
+def test_the_hand_blowup_probe_damps_the_mimic_tendons():
+    """--tendon-damping: every fixed tendon SAPIEN builds for the Inspire hand gets the damping
+    (and 'none' builds them as SAPIEN does)."""
+    import sapien
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import probe_hand_blowup as probe
+
+    from ttp_rl.envs.tasks import get_task
+    from ttp_rl.envs.transforms import make_tactile_env
+
+    cls = sapien.physx.PhysxArticulation
+    true = getattr(cls, "_ttp_original_create_fixed_tendon", cls.create_fixed_tendon)
+    seen = []
+
+    def spy(self, *a, **k):
+        seen.append(k.get("damping", 0.0))
+        return true(self, *a, **k)
+
+    cls._ttp_original_create_fixed_tendon = spy
+    try:
+        for damping, want in ((7.0, 7.0), (None, 0.0)):
+            seen.clear()
+            probe._damped_tendons(damping)
+            env = make_tactile_env(get_task("SoftHard").env_id, history_length=0,
+                                   max_episode_steps=5)
+            env.reset()
+            env.close()
+            assert seen and all(d == want for d in seen), (damping, seen)
+    finally:
+        cls._ttp_original_create_fixed_tendon = true
+        probe._damped_tendons(None)
