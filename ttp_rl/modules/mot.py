@@ -103,6 +103,7 @@ class MixtureOfTransformers(TensorDictModuleBase):
         #: where the context keys were rotated (InternVL's language model; None: no RoPE, as the
         #: built-in understanding expert's keys have none)
         self.rotary = None
+        self._rotary_cache: tuple | None = None
         depths = {len(e.layers) for e in self.experts}
         if len(depths) != 1:
             raise ValueError(f"MixtureOfTransformers: the experts have {sorted(depths)} layers; "
@@ -258,8 +259,12 @@ class MixtureOfTransformers(TensorDictModuleBase):
             layer_keys, layer_values = layer_keys.unbind(1), layer_values.unbind(1)
         rotary = None
         if self.rotary is not None:  # the answer continues the query's positions
-            rotary = self.rotary(amask.shape[1], ctx.mask.shape[1], dtype=xa.dtype,
-                                 device=xa.device)
+            # the same for every Euler step of a chunk: computed once per shape, not per step
+            key = (amask.shape[1], ctx.mask.shape[1], xa.dtype, xa.device)
+            if self._rotary_cache is None or self._rotary_cache[0] != key:
+                self._rotary_cache = (key, self.rotary(key[0], key[1], dtype=key[2],
+                                                       device=key[3]))
+            rotary = self._rotary_cache[1]
         recompute = self.checkpoint_layers and torch.is_grad_enabled() and write_at is None
         for i in range(self.depth):
             if recompute:
